@@ -1,0 +1,154 @@
+"""`detctl`: offline train / eval / plot (and more subcommands registered in COMMANDS)."""
+import argparse
+import json
+import os
+import sys
+import time
+
+
+def _add_train(sub):
+    p = sub.add_parser('train', help='train an agent offline')
+    p.add_argument('--algo', required=True, help='ddpg, td3, dqn, ddqn, dueling, dddqn, a3c')
+    p.add_argument('--env', help='Gymnasium env id, e.g. Hopper-v5 (taken from the checkpoint with --resume)')
+    p.add_argument('--config', help='YAML file, or a packaged profile name (e.g. "seed")')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE', help='override a config value')
+    p.add_argument('--resume', metavar='DIR', help='continue from a checkpoint directory')
+    p.add_argument('--run-dir', help='output directory (default runs/<env>/<algo>-s<seed>-<time>)')
+    p.add_argument('--seed', type=int)
+    p.add_argument('--total-steps', type=int)
+    p.add_argument('--no-progress', action='store_true')
+    return p
+
+
+def cmd_train(args):
+    from policies.checkpoint import load_manifest
+    from policies.config import apply_sets, load_config, merge
+    from policies.registry import algo_module
+    if args.resume:
+        manifest = load_manifest(args.resume)
+        if manifest['algo'] != args.algo:
+            raise SystemExit('--resume %s holds a %s checkpoint, not %s' % (args.resume, manifest['algo'], args.algo))
+        cfg = apply_sets(manifest['config'], args.set)
+        env = manifest['env_id']
+        if args.env and args.env != env:
+            raise SystemExit('--resume %s was trained on %s, not %s' % (args.resume, env, args.env))
+    else:
+        if not args.env:
+            raise SystemExit('detctl train: --env is required')
+        env = args.env
+        cfg = load_config(args.algo, env, args.config, args.set)
+    if args.seed is not None:
+        cfg['seed'] = args.seed
+    if args.total_steps is not None:
+        cfg['total_steps'] = args.total_steps
+    run_dir = args.run_dir
+    if not run_dir and args.resume:
+        # runs/<x>/checkpoints/latest -> runs/<x>;  runs/<x>/final -> runs/<x>
+        d = os.path.dirname(os.path.abspath(args.resume))
+        run_dir = os.path.dirname(d) if os.path.basename(d) == 'checkpoints' else d
+    if not run_dir:
+        run_dir = os.path.join('runs', env, '%s-s%d-%s' % (args.algo, cfg['seed'], time.strftime('%Y%m%d-%H%M%S')))
+    cfg = merge(cfg, {'run_dir': run_dir, 'resume': args.resume, 'command': ' '.join(sys.argv),
+                      'progress': not args.no_progress})
+    final = algo_module(args.algo).train(cfg)
+    print(final)
+    return 0
+
+
+def _add_eval(sub):
+    p = sub.add_parser('eval', help='evaluate a checkpoint with deterministic actions')
+    p.add_argument('checkpoint')
+    p.add_argument('--episodes', type=int, default=10)
+    p.add_argument('--seed', type=int, default=0, help='episode i is reset with seed + i')
+    p.add_argument('--max-steps', type=int)
+    p.add_argument('--video', metavar='OUT.mp4')
+    p.add_argument('--json', action='store_true', help='print one JSON line with the returns')
+    return p
+
+
+def cmd_eval(args):
+    import numpy as np
+    from policies.checkpoint import load_manifest
+    from policies.evaluate import evaluate, write_video
+    from policies.registry import algo_module
+    manifest = load_manifest(args.checkpoint)
+    module = algo_module(manifest['algo'])
+    policy = module.load_policy(args.checkpoint)
+    if args.video:
+        os.environ.setdefault('MUJOCO_GL', 'osmesa')
+    env = module.make_eval_env(manifest, render_mode='rgb_array' if args.video else None)
+    frames = [] if args.video else None
+    lengths = []
+    rets = evaluate(policy, env, args.episodes, seed=args.seed, max_steps=args.max_steps, frames=frames,
+                    lengths=lengths)
+    if args.video:
+        fps = int(round(1.0 / env.unwrapped.dt)) if hasattr(env.unwrapped, 'dt') else 30
+        write_video(frames, args.video, fps=min(fps, 60))
+    env.close()
+    mean, std = float(np.mean(rets)), float(np.std(rets))
+    if args.json:
+        print(json.dumps({'checkpoint': args.checkpoint, 'env_id': manifest['env_id'], 'seed': args.seed,
+                          'returns': rets, 'lengths': lengths, 'mean': mean, 'std': std}))
+    else:
+        for i, (r, n) in enumerate(zip(rets, lengths)):
+            print('episode %d (seed %d): return %.2f, %d steps' % (i, args.seed + i, r, n))
+        print('%s on %s: %.2f +- %.2f over %d episodes' % (manifest['algo'], manifest['env_id'], mean, std, len(rets)))
+    return 0
+
+
+def _add_plot(sub):
+    p = sub.add_parser('plot', help='learning curves (return and losses vs env steps) of one or more runs')
+    p.add_argument('run_dirs', nargs='+')
+    p.add_argument('--out', default='curves.png')
+    p.add_argument('--smooth', type=int, default=10, help='moving-average window over episodes')
+    p.add_argument('--title')
+    return p
+
+
+def cmd_plot(args):
+    from policies.plot import plot_runs
+    print(plot_runs(args.run_dirs, args.out, smooth=args.smooth, title=args.title))
+    return 0
+
+
+# name -> (add_parser, handler). Other subcommands (export, compare, record, ...) register here.
+COMMANDS = {
+    'train': (_add_train, cmd_train),
+    'eval': (_add_eval, cmd_eval),
+    'plot': (_add_plot, cmd_plot),
+}
+
+
+def _register_optional():
+    """Subcommands that live in their own modules; each module exposes add_parser(sub) and run(args)."""
+    import importlib
+    for name, mod in (('export', 'policies.export'), ('compare', 'policies.compare'),
+                      ('record', 'detctl_ros.record')):
+        if name in COMMANDS:
+            continue
+        try:
+            m = importlib.import_module(mod)
+        except ImportError:
+            continue
+        if hasattr(m, 'add_parser') and hasattr(m, 'run'):
+            COMMANDS[name] = (m.add_parser, m.run)
+
+
+def main(argv=None):
+    _register_optional()
+    parser = argparse.ArgumentParser(prog='detctl', description='detctl_ros offline tools')
+    sub = parser.add_subparsers(dest='command', required=True)
+    for add, _ in COMMANDS.values():
+        add(sub)
+    args = parser.parse_args(argv)
+    from policies.checkpoint import CheckpointError
+    from policies.config import ConfigError
+    try:
+        return COMMANDS[args.command][1](args)
+    except (CheckpointError, ConfigError, KeyError) as e:
+        print('detctl %s: error: %s' % (args.command, e), file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,230 @@
+"""Checkpoint directories: weights in safetensors, a JSON manifest, optional resume state. Never pickled.
+
+Writes are atomic: the whole directory is written under a temporary name next to the target and renamed
+into place, so a reader sees either the old checkpoint or the new one, never half of one.
+"""
+import datetime
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT = 'detctl-checkpoint'
+VERSION = 1
+WEIGHTS = 'weights.safetensors'
+MANIFEST = 'manifest.json'
+PICKLE_MAGIC = (b'\x80', b'PK\x03\x04')  # pickle protocol 2+ / zip (torch.save) headers
+
+
+class CheckpointError(Exception):
+    """A checkpoint that cannot be used; the message names the file and what is wrong."""
+
+
+def sha256_file(path):
+    h = hashlib.sha256()
+    with open(path, 'rb') as f:
+        for block in iter(lambda: f.read(1 << 20), b''):
+            h.update(block)
+    return h.hexdigest()
+
+
+def git_commit(cwd=None):
+    try:
+        out = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=cwd or os.path.dirname(__file__),
+                             capture_output=True, text=True, timeout=5)
+        commit = out.stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                               cwd=cwd or os.path.dirname(__file__), capture_output=True, text=True, timeout=5)
+        return commit + ('-dirty' if dirty.stdout.strip() else '') if commit else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def provenance():
+    """Fields every manifest carries: how and where it was made."""
+    return {
+        'command': ' '.join(sys.argv),
+        'git_commit': git_commit(),
+        'created': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
+        'torch': torch.__version__,
+    }
+
+
+def write_bytes_atomic(path, data):
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix='.tmp-' + os.path.basename(path))
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json_atomic(path, obj):
+    write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + '\n').encode())
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError('not JSON serialisable: %r' % type(o))
+
+
+def save_checkpoint(path, tensors, manifest, extra=None):
+    """Write checkpoint directory `path` atomically.
+
+    tensors: name -> torch.Tensor (stored contiguous, on CPU).
+    manifest: JSON-able dict; format/version/tensors/weights_sha256 are filled in here.
+    extra: optional name -> bytes | callable(tmp_path) for resume files (train_state, replay).
+    """
+    path = os.path.abspath(path)
+    parent = os.path.dirname(path)
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(dir=parent, prefix='.tmp-' + os.path.basename(path) + '-')
+    try:
+        flat = {k: v.detach().to('cpu').contiguous() for k, v in tensors.items()}
+        save_file(flat, os.path.join(tmp, WEIGHTS))
+        manifest = dict(manifest)
+        manifest['format'] = FORMAT
+        manifest['version'] = VERSION
+        manifest['tensors'] = {k: {'shape': list(v.shape), 'dtype': str(v.dtype).replace('torch.', '')}
+                               for k, v in flat.items()}
+        manifest['weights_sha256'] = sha256_file(os.path.join(tmp, WEIGHTS))
+        files = {}
+        for name, content in (extra or {}).items():
+            target = os.path.join(tmp, name)
+            if callable(content):
+                content(target)
+            else:
+                with open(target, 'wb') as f:
+                    f.write(content)
+            files[name] = sha256_file(target)
+        manifest['files'] = files
+        with open(os.path.join(tmp, MANIFEST), 'w') as f:
+            json.dump(manifest, f, indent=2, sort_keys=True, default=_json_default)
+            f.write('\n')
+        for name in os.listdir(tmp):
+            with open(os.path.join(tmp, name), 'rb') as f:
+                os.fsync(f.fileno())
+        # Swap in: rename the old one aside first so `path` is never missing a manifest mid-swap for long.
+        old = None
+        if os.path.exists(path):
+            old = path + '.old-%d' % os.getpid()
+            os.replace(path, old)
+        os.replace(tmp, path)
+        if old:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _refuse_pickle(fname):
+    try:
+        with open(fname, 'rb') as f:
+            head = f.read(4)
+    except OSError:
+        return
+    if head[:1] == PICKLE_MAGIC[0] or head == PICKLE_MAGIC[1]:
+        raise CheckpointError('%s looks like a pickle/torch.save file; detctl never unpickles files '
+                              '(re-export it as safetensors)' % fname)
+
+
+def load_manifest(path):
+    if not os.path.isdir(path):
+        if os.path.isfile(path):
+            _refuse_pickle(path)
+            raise CheckpointError('%s is a file, not a checkpoint directory (expected %s + %s inside)'
+                                  % (path, MANIFEST, WEIGHTS))
+        raise CheckpointError('checkpoint %s does not exist' % path)
+    mpath = os.path.join(path, MANIFEST)
+    if not os.path.exists(mpath):
+        raise CheckpointError('%s is missing (is %s a detctl checkpoint?)' % (mpath, path))
+    try:
+        with open(mpath) as f:
+            manifest = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError('%s is corrupt or truncated: %s' % (mpath, e)) from e
+    if not isinstance(manifest, dict) or manifest.get('format') != FORMAT:
+        raise CheckpointError('%s is not a %s manifest (format=%r)' % (
+            mpath, FORMAT, manifest.get('format') if isinstance(manifest, dict) else None))
+    if manifest.get('version') != VERSION:
+        raise CheckpointError('%s has version %r; this detctl reads version %d' % (
+            mpath, manifest.get('version'), VERSION))
+    for key in ('algo', 'tensors', 'weights_sha256', 'networks'):
+        if key not in manifest:
+            raise CheckpointError('%s lacks required field %r' % (mpath, key))
+    return manifest
+
+
+def check_file(path, name, manifest):
+    """Verify resume file `name` against the manifest hash; returns its full path."""
+    fname = os.path.join(path, name)
+    want = (manifest.get('files') or {}).get(name)
+    if want is None or not os.path.exists(fname):
+        raise CheckpointError('%s: no %s in this checkpoint' % (path, name))
+    if sha256_file(fname) != want:
+        raise CheckpointError('%s is corrupt or truncated (sha256 does not match the manifest)' % fname)
+    return fname
+
+
+def load_checkpoint(path):
+    """-> (tensors, manifest); validates format, hash, and that shapes match the manifest."""
+    manifest = load_manifest(path)
+    wpath = os.path.join(path, WEIGHTS)
+    if not os.path.exists(wpath):
+        raise CheckpointError('%s is missing' % wpath)
+    _refuse_pickle(wpath)
+    if sha256_file(wpath) != manifest['weights_sha256']:
+        raise CheckpointError('%s is corrupt or truncated (sha256 does not match %s)' % (wpath, MANIFEST))
+    try:
+        tensors = load_file(wpath)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError('%s is not a readable safetensors file: %s' % (wpath, e)) from e
+    declared = manifest['tensors']
+    if set(declared) != set(tensors):
+        raise CheckpointError('%s holds tensors %s but %s declares %s' % (
+            wpath, sorted(tensors), MANIFEST, sorted(declared)))
+    for k, t in tensors.items():
+        if list(t.shape) != list(declared[k]['shape']):
+            raise CheckpointError('%s: tensor %r has shape %s, manifest says %s' % (
+                wpath, k, list(t.shape), declared[k]['shape']))
+    return tensors, manifest
+
+
+def state_dict_prefixed(prefix, module):
+    return {prefix + '.' + k: v for k, v in module.state_dict().items()}
+
+
+def load_module_from(tensors, prefix, module, source='checkpoint'):
+    """Load `module`'s parameters from tensors named '<prefix>.<param>'; clear error on mismatch."""
+    sd = {k[len(prefix) + 1:]: v for k, v in tensors.items() if k.startswith(prefix + '.')}
+    want = module.state_dict()
+    if set(sd) != set(want):
+        raise CheckpointError('%s: %r parameters %s do not match the network %s' % (
+            source, prefix, sorted(sd), sorted(want)))
+    for k, v in sd.items():
+        if v.shape != want[k].shape:
+            raise CheckpointError('%s: %s.%s has shape %s, network expects %s' % (
+                source, prefix, k, list(v.shape), list(want[k].shape)))
+    module.load_state_dict(sd)
+    return module

@@ -1,0 +1,34 @@
+# TD3 (Fujimoto et al. 2018) defaults: DDPG + twin critics + target smoothing + delayed policy, soft tau.
+seed: 0
+total_steps: 1000000
+learning_starts: 25000      # uniform random actions before learning (TD3 paper: 25k for Hopper etc.)
+buffer_size: 1000000
+batch_size: 256
+gamma: 0.99
+hidden: [400, 300]
+actor_lr: 3.0e-4
+critic_lr: 3.0e-4
+critic_weight_decay: 0.0
+# exploration: Gaussian, sigma as a fraction of the half action range, linearly annealed
+noise_start: 0.1
+noise_end: 0.1
+noise_anneal_steps: 0
+# trick flags
+target_sync: soft           # soft | hard
+tau: 0.005
+hard_sync_every: 50         # C, in critic updates (used when target_sync: hard)
+twin_critics: true
+target_smoothing: true
+smoothing_noise: 0.2
+smoothing_clip: 0.5
+policy_delay: 2
+train_every: 1              # the seed's "skip frame": train every k env steps
+gradient_steps: 1           # updates each time we train
+# bookkeeping
+eval_every: 5000
+eval_episodes: 10
+checkpoint_every: 50000
+save_replay: true
+log_every: 1000
+threads: 1
+env_kwargs: {}

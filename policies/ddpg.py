@@ -1,0 +1,333 @@
+"""DDPG with every trick as its own flag; TD3 is this file with twin + smoothing + delay + soft tau on.
+
+Flags (see policies/configs/{ddpg,td3}/default.yaml):
+  target_sync: hard | soft      hard copies targets every `hard_sync_every` critic updates (the seed's C);
+                                soft does Polyak averaging with `tau` each actor update (TD3 paper).
+  critic_weight_decay           L2 on critic weights via Adam's weight_decay (the seed sweeps 2e-4..5e-3).
+  target_smoothing              a' = clip(mu'(s') + clip(N(0, smoothing_noise), +-smoothing_clip), low, high).
+  policy_delay                  actor (and soft target) updated every d critic updates.
+  twin_critics                  clipped double-Q: y = r + gamma (1 - done) min(Q1', Q2').
+  train_every / gradient_steps  the seed's "skip frame": train every k env steps, g updates each time.
+"""
+import copy
+import json
+import os
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from policies import checkpoint as ckpt
+from policies.actor import DeterministicActor
+from policies.buffers import ReplayBuffer
+from policies.envs import env_spec_for, make_env
+from policies.evaluate import evaluate
+from policies.logger import RunLogger
+from policies.networks import Actor, Critic, actor_spec, critic_spec
+
+
+# ---- the trick definitions, as pure functions (unit-tested against their formulas) ----
+
+def td_target(rew, done, gamma, q1_next, q2_next=None):
+    """y = r + gamma * (1 - done) * Q'(s', a')   (min over twins when q2_next is given)."""
+    q_next = q1_next if q2_next is None else torch.min(q1_next, q2_next)
+    return rew + gamma * (1.0 - done) * q_next
+
+
+def smoothed_action(next_act, noise, noise_clip, low, high):
+    """Target policy smoothing: clipped noise added to the target action, then clipped to the box."""
+    return (next_act + noise.clamp(-noise_clip, noise_clip)).clamp(low, high)
+
+
+@torch.no_grad()
+def soft_update(target, source, tau):
+    for t, s in zip(target.parameters(), source.parameters()):
+        t.mul_(1.0 - tau).add_(s, alpha=tau)
+
+
+@torch.no_grad()
+def hard_update(target, source):
+    for t, s in zip(target.parameters(), source.parameters()):
+        t.copy_(s)
+
+
+def linear_schedule(start, end, duration, t):
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(1.0, t / duration)
+
+
+class DDPG:
+    """Networks, optimisers and the update step. The env loop lives in `train` below."""
+
+    def __init__(self, obs_dim, act_dim, low, high, cfg):
+        self.cfg = cfg
+        hidden = cfg['hidden']
+        self.low = torch.as_tensor(low, dtype=torch.float32)
+        self.high = torch.as_tensor(high, dtype=torch.float32)
+        self.scale = (self.high - self.low) / 2
+        self.actor = Actor(obs_dim, act_dim, hidden, low, high)
+        self.critic1 = Critic(obs_dim, act_dim, hidden)
+        self.critic2 = Critic(obs_dim, act_dim, hidden) if cfg['twin_critics'] else None
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic1_target = copy.deepcopy(self.critic1)
+        self.critic2_target = copy.deepcopy(self.critic2) if self.critic2 is not None else None
+        for net in self.targets():
+            net.requires_grad_(False)
+        critic_params = list(self.critic1.parameters())
+        if self.critic2 is not None:
+            critic_params += list(self.critic2.parameters())
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg['actor_lr'], foreach=True)
+        self.critic_opt = torch.optim.Adam(critic_params, lr=cfg['critic_lr'],
+                                           weight_decay=cfg['critic_weight_decay'], foreach=True)
+        self.critic_updates = 0
+        self.actor_updates = 0
+        self.last = {}
+
+    def targets(self):
+        return [n for n in (self.actor_target, self.critic1_target, self.critic2_target) if n is not None]
+
+    def online_pairs(self):
+        pairs = [(self.actor_target, self.actor), (self.critic1_target, self.critic1)]
+        if self.critic2 is not None:
+            pairs.append((self.critic2_target, self.critic2))
+        return pairs
+
+    def update(self, batch):
+        cfg = self.cfg
+        obs, act, rew, next_obs, done = (batch[k] for k in ReplayBuffer.FIELDS)
+
+        # Critic: regress Q(s, a) onto the (smoothed, clipped double-Q) target.
+        with torch.no_grad():
+            next_act = self.actor_target(next_obs)
+            if cfg['target_smoothing']:
+                noise = torch.randn_like(next_act) * (cfg['smoothing_noise'] * self.scale)
+                next_act = smoothed_action(next_act, noise, cfg['smoothing_clip'] * self.scale, self.low, self.high)
+            q1_next = self.critic1_target(next_obs, next_act)
+            q2_next = self.critic2_target(next_obs, next_act) if self.critic2 is not None else None
+            y = td_target(rew, done, cfg['gamma'], q1_next, q2_next)
+        q1 = self.critic1(obs, act)
+        critic_loss = F.mse_loss(q1, y)
+        if self.critic2 is not None:
+            critic_loss = critic_loss + F.mse_loss(self.critic2(obs, act), y)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.critic_updates += 1
+
+        # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates.
+        if self.critic_updates % cfg['policy_delay'] == 0:
+            actor_loss = -self.critic1(obs, self.actor(obs)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            self.actor_updates += 1
+            self.last['actor_loss'] = actor_loss
+            if cfg['target_sync'] == 'soft':
+                for t, s in self.online_pairs():
+                    soft_update(t, s, cfg['tau'])
+        if cfg['target_sync'] == 'hard' and self.critic_updates % cfg['hard_sync_every'] == 0:
+            for t, s in self.online_pairs():
+                hard_update(t, s)
+        self.last['critic_loss'] = critic_loss
+        self.last['q1'] = q1
+
+    def losses(self):
+        """Scalars for logging; .item() only here so the update itself never syncs."""
+        out = {k: float(v.detach().mean()) for k, v in self.last.items()}
+        out['q_mean'] = out.pop('q1', float('nan'))
+        return out
+
+    @torch.no_grad()
+    def act(self, obs):
+        return self.actor(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
+
+    # ---- checkpoint tensors ----
+    def modules(self):
+        mods = {'actor': self.actor, 'critic1': self.critic1, 'actor_target': self.actor_target,
+                'critic1_target': self.critic1_target}
+        if self.critic2 is not None:
+            mods.update(critic2=self.critic2, critic2_target=self.critic2_target)
+        return mods
+
+    def tensors(self):
+        out = {}
+        for name, m in self.modules().items():
+            out.update(ckpt.state_dict_prefixed(name, m))
+        return out
+
+    def optimizer_tensors(self):
+        """Adam state as flat tensors + JSON-able scalars (no pickle)."""
+        tensors, meta = {}, {}
+        for oname, opt in (('actor_opt', self.actor_opt), ('critic_opt', self.critic_opt)):
+            sd = opt.state_dict()
+            meta[oname] = {'param_groups': sd['param_groups'], 'steps': {}}
+            for pid, st in sd['state'].items():
+                for k, v in st.items():
+                    if k == 'step':
+                        meta[oname]['steps'][str(pid)] = float(v)
+                    else:
+                        tensors['%s.%s.%s' % (oname, pid, k)] = v
+        return tensors, meta
+
+    def load_optimizer_tensors(self, tensors, meta):
+        for oname, opt in (('actor_opt', self.actor_opt), ('critic_opt', self.critic_opt)):
+            state = {}
+            for pid, step in meta[oname]['steps'].items():
+                st = {'step': torch.tensor(step)}
+                for k in ('exp_avg', 'exp_avg_sq'):
+                    st[k] = tensors['%s.%s.%s' % (oname, pid, k)]
+                state[int(pid)] = st
+            opt.load_state_dict({'state': state, 'param_groups': meta[oname]['param_groups']})
+
+    def load_tensors(self, tensors, source):
+        for name, m in self.modules().items():
+            ckpt.load_module_from(tensors, name, m, source)
+
+
+def _rng_state_arrays(np_rng, env):
+    return {
+        'torch_rng': torch.get_rng_state(),
+        'numpy_rng': torch.frombuffer(bytearray(json.dumps(np_rng.bit_generator.state).encode()), dtype=torch.uint8),
+        'env_rng': torch.frombuffer(bytearray(json.dumps(env.unwrapped.np_random.bit_generator.state).encode()),
+                                    dtype=torch.uint8),
+    }
+
+
+def _bytes_json(t):
+    return json.loads(bytes(t.numpy().tobytes()).decode())
+
+
+def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None):
+    """Checkpoint: serving weights + manifest; plus resume state (optimisers, RNGs, counters, replay)."""
+    opt_tensors, opt_meta = agent.optimizer_tensors()
+    state_tensors = dict(opt_tensors)
+    state_tensors.update(_rng_state_arrays(np_rng, env))
+    extra = {
+        'train_state.safetensors': lambda p: __import__('safetensors.torch', fromlist=['save_file']).save_file(
+            {k: v.contiguous() for k, v in state_tensors.items()}, p),
+        'train_state.json': json.dumps({'step': step, 'episode': episode, 'optim': opt_meta,
+                                        'critic_updates': agent.critic_updates,
+                                        'actor_updates': agent.actor_updates}).encode(),
+    }
+    if buffer is not None:
+        extra['replay.npz'] = buffer.save
+    obs_dim = agent.actor.net[0].in_features
+    act_dim = agent.actor.action_scale.numel()
+    networks = {'actor': actor_spec(obs_dim, act_dim, cfg['hidden'], agent.low.tolist(), agent.high.tolist()),
+                'critic1': critic_spec(obs_dim, act_dim, cfg['hidden'])}
+    if agent.critic2 is not None:
+        networks['critic2'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
+    manifest = {
+        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
+        'networks': networks, 'observation_spec': spec['observation_spec'], 'action_spec': spec['action_spec'],
+        'seed': cfg['seed'], 'env_steps': step, 'episodes': episode, 'updates': agent.critic_updates,
+        'eval': eval_result, 'serve': {'network': 'actor', 'dtype': 'float32'},
+        'resumable': True, **ckpt.provenance(),
+    }
+    return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
+
+
+def load_policy(path):
+    return DeterministicActor.from_checkpoint(path)
+
+
+def make_eval_env(manifest, render_mode=None):
+    return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
+
+
+def train(cfg):
+    """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact."""
+    torch.set_num_threads(int(cfg.get('threads', 1)))
+    seed = int(cfg['seed'])
+    run_dir = cfg['run_dir']
+    env = make_env(cfg['env_id'], cfg.get('env_kwargs'))
+    eval_env = make_env(cfg['env_id'], cfg.get('env_kwargs'))
+    spec = env_spec_for(cfg['env_id'], cfg.get('env_kwargs'), env)
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(np.prod(env.action_space.shape))
+    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+
+    torch.manual_seed(seed)
+    np_rng = np.random.default_rng(seed)
+    agent = DDPG(obs_dim, act_dim, low, high, cfg)
+    buffer = ReplayBuffer(min(cfg['buffer_size'], cfg['total_steps']), obs_dim, act_dim, seed=seed + 1)
+    step, episode = 0, 0
+    obs, _ = env.reset(seed=seed)
+
+    if cfg.get('resume'):
+        tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
+        agent.load_tensors(tensors, cfg['resume'])
+        state = json.loads(open(ckpt.check_file(cfg['resume'], 'train_state.json', manifest)).read())
+        from safetensors.torch import load_file
+        st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
+        agent.load_optimizer_tensors(st, state['optim'])
+        agent.critic_updates, agent.actor_updates = state['critic_updates'], state['actor_updates']
+        torch.set_rng_state(st['torch_rng'])
+        np_rng.bit_generator.state = _bytes_json(st['numpy_rng'])
+        step, episode = state['step'], state['episode']
+        if 'replay.npz' in (manifest.get('files') or {}):
+            buffer.load(ckpt.check_file(cfg['resume'], 'replay.npz', manifest))
+        # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
+        env.unwrapped.np_random.bit_generator.state = _bytes_json(st['env_rng'])
+        obs, _ = env.reset()
+
+    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
+                       progress=cfg.get('progress', True), start_step=step)
+    ep_ret, ep_len = 0.0, 0
+    noise_dur = cfg['noise_anneal_steps']
+    want_ckpt = False
+    last_eval = None
+    latest = os.path.join(run_dir, 'checkpoints', 'latest')
+    t_start = time.time()
+    while step < cfg['total_steps']:
+        if step < cfg['learning_starts']:
+            action = np_rng.uniform(low, high)
+        else:
+            sigma = linear_schedule(cfg['noise_start'], cfg['noise_end'], noise_dur, step)
+            action = agent.act(obs) + np_rng.normal(0.0, sigma, act_dim) * (high - low) / 2
+            action = np.clip(action, low, high)
+        next_obs, rew, terminated, truncated, _ = env.step(action)
+        buffer.add(obs, action, rew, next_obs, terminated)
+        obs = next_obs
+        ep_ret += float(rew)
+        ep_len += 1
+        step += 1
+
+        if step > cfg['learning_starts'] and step % cfg['train_every'] == 0:
+            for _ in range(cfg['gradient_steps']):
+                agent.update(buffer.sample(cfg['batch_size']))
+            if agent.critic_updates % cfg['log_every'] < cfg['gradient_steps']:
+                logger.scalars(step, **agent.losses())
+        if step % cfg['eval_every'] == 0:
+            rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env,
+                            cfg['eval_episodes'], seed=seed + 10_000)
+            last_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets),
+                         'step': step}
+            logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
+        if step % cfg['checkpoint_every'] == 0:
+            want_ckpt = True
+        if terminated or truncated:
+            episode += 1
+            logger.episode(step, ep_ret, ep_len)
+            ep_ret, ep_len = 0.0, 0
+            if want_ckpt:
+                save(latest, agent, cfg, spec, step, episode, np_rng, env,
+                     buffer if cfg['save_replay'] else None, last_eval)
+                want_ckpt = False
+            obs, _ = env.reset()
+        logger.progress(step, agent.critic_updates)
+
+    rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env, cfg['eval_episodes'],
+                    seed=seed + 10_000)
+    final_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
+    logger.evaluation(step, final_eval['mean'], final_eval['std'], rets)
+    final = save(os.path.join(run_dir, 'final'), agent, cfg, spec, step, episode, np_rng, env,
+                 buffer if cfg['save_replay'] else None, final_eval)
+    wall = time.time() - t_start
+    logger.close()
+    print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (
+        cfg['algo'], cfg['env_id'], step, wall, step / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
+        len(rets), final))
+    return final

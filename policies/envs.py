@@ -1,0 +1,40 @@
+"""Environment construction for vector-observation tasks (MuJoCo, classic control)."""
+import gymnasium as gym
+import numpy as np
+
+
+def make_env(env_id, env_kwargs=None, render_mode=None):
+    kwargs = dict(env_kwargs or {})
+    if render_mode:
+        kwargs['render_mode'] = render_mode
+    return gym.make(env_id, **kwargs)
+
+
+def generic_spec(env):
+    """Spec for envs without a MuJoCo joint model (e.g. Pendulum): elements named by index."""
+    obs_dim = int(np.prod(env.observation_space.shape))
+    a = env.action_space
+    return {
+        'observation_spec': {'dim': obs_dim, 'ros_observable': False,
+                             'elements': [{'source': 'env', 'index': i} for i in range(obs_dim)]},
+        'action_spec': {'low': a.low.tolist(), 'high': a.high.tolist(), 'joints': None},
+    }
+
+
+def env_spec_for(env_id, env_kwargs, env):
+    """The observation/action spec written into manifests: sim_bridge's joint-level one for MuJoCo envs."""
+    if not hasattr(env.unwrapped, 'model') or not hasattr(env.unwrapped, 'data'):
+        return generic_spec(env)
+    from sim_bridge.spec import env_spec_from_env
+    return env_spec_from_env(env)
+
+
+def applied_action(action, action_spec):
+    """The ctrl the simulator actually receives on the ROS path (policy effort -> bridge ctrl).
+
+    Going through the same conversion offline makes `detctl eval` and the topic path bit-identical.
+    """
+    if action_spec.get('gear') is None:
+        return np.clip(action, action_spec['low'], action_spec['high'])
+    from sim_bridge.spec import ctrl_to_effort, effort_to_ctrl
+    return effort_to_ctrl(action_spec, ctrl_to_effort(action_spec, action))
