@@ -65,6 +65,9 @@ BUILDERS = {
 def build_network(spec):
     """Network from a manifest spec; other modules register their types in BUILDERS."""
     kind = spec.get('type') if isinstance(spec, dict) else None
+    if kind in ('q_network', 'actor_critic') and kind not in BUILDERS:
+        from policies.networks_discrete import BUILDERS as discrete  # DQN family / A3C (CNN, RAM MLP)
+        BUILDERS.update(discrete)
     if kind not in BUILDERS:
         raise ValueError('unknown network type %r (known: %s)' % (kind, ', '.join(sorted(BUILDERS))))
     return BUILDERS[kind](spec)
