@@ -1,0 +1,95 @@
+"""The transition stream message: std_msgs/Float64MultiArray with a labelled, self-describing layout.
+
+One message per control step. `layout.dim` lists the segments laid end to end in `data`, each as
+(label, size, stride=size), in this order:
+
+    obs[n] action[m] reward[1] next_obs[n] terminated[1] truncated[1] episode[1] step[1] index[1] stamp_ns[1]
+
+- `action` is what the bridge actually applied, in MuJoCo ctrl units (= the Gymnasium action space),
+  after the effort -> ctrl conversion and clamping.
+- `terminated` / `truncated` are 0.0 or 1.0 (Gymnasium's meaning), `episode` the bridge's episode count,
+  `step` the step within the episode, `index` the bridge's transition counter over all episodes (a consumer
+  sees a gap as a jump in it), `stamp_ns` the sim time of next_obs in nanoseconds (exact in float64).
+
+`ros2 topic echo` shows the labels and sizes, so a consumer needs no side knowledge; `unpack_transition`
+checks the labels and sizes and raises TransitionError (with what is wrong) for anything malformed.
+"""
+from __future__ import annotations
+
+import array
+
+import numpy as np
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
+
+FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'episode', 'step', 'index',
+          'stamp_ns')
+SCALARS = FIELDS[2:3] + FIELDS[4:]
+
+
+class TransitionError(ValueError):
+    """A message that is not a well-formed transition."""
+
+
+def segment_sizes(obs_dim: int, act_dim: int):
+    return [obs_dim, act_dim, 1, obs_dim, 1, 1, 1, 1, 1, 1]
+
+
+def make_layout(obs_dim: int, act_dim: int) -> MultiArrayLayout:
+    return MultiArrayLayout(
+        dim=[MultiArrayDimension(label=f, size=s, stride=s) for f, s in zip(FIELDS, segment_sizes(obs_dim, act_dim))],
+        data_offset=0)
+
+
+def make_transition_msg(obs_dim: int, act_dim: int) -> Float64MultiArray:
+    """A message with the layout filled in once; `pack_into` then only replaces `data` per step."""
+    msg = Float64MultiArray()
+    msg.layout = make_layout(obs_dim, act_dim)
+    return msg
+
+
+def pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns):
+    buf = np.concatenate([obs, action, (reward,), next_obs,
+                          (float(terminated), float(truncated), episode, step, index, stamp_ns)])
+    msg.data = array.array('d', buf.astype(np.float64, copy=False).tobytes())
+    return msg
+
+
+def pack_transition(obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns=0):
+    obs = np.asarray(obs, dtype=np.float64)
+    action = np.asarray(action, dtype=np.float64)
+    msg = make_transition_msg(len(obs), len(action))
+    return pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns)
+
+
+def unpack_transition(msg) -> dict:
+    """Float64MultiArray -> dict of numpy arrays / Python scalars; TransitionError if malformed."""
+    labels = [d.label for d in msg.layout.dim]
+    if tuple(labels) != FIELDS:
+        raise TransitionError(f'transition layout labels {labels} != {list(FIELDS)}')
+    sizes = [int(d.size) for d in msg.layout.dim]
+    if sizes[1] < 1 or sizes[0] < 1 or sizes[0] != sizes[3] or any(sizes[i] != 1 for i in (2, 4, 5, 6, 7, 8, 9)):
+        raise TransitionError(f'transition segment sizes {dict(zip(FIELDS, sizes))} are inconsistent')
+    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else np.asarray(
+        msg.data, dtype=np.float64)
+    off = int(msg.layout.data_offset)
+    if len(data) != off + sum(sizes):
+        raise TransitionError(f'transition data has {len(data)} values, layout says {off + sum(sizes)}')
+    out = {}
+    for f, s in zip(FIELDS, sizes):
+        out[f] = data[off:off + s]
+        off += s
+    for f in SCALARS:
+        out[f] = float(out[f][0])
+    for f in ('terminated', 'truncated'):
+        if out[f] not in (0.0, 1.0):
+            raise TransitionError(f'transition {f} is {out[f]}, want 0 or 1')
+        out[f] = out[f] == 1.0
+    for f in ('episode', 'step', 'index', 'stamp_ns'):
+        v = out[f]
+        if not (np.isfinite(v) and v == int(v) and v >= 0):
+            raise TransitionError(f'transition {f} is {v}, want a non-negative integer')
+        out[f] = int(v)
+    if not (np.all(np.isfinite(out['obs'])) and np.all(np.isfinite(out['next_obs']))
+            and np.all(np.isfinite(out['action'])) and np.isfinite(out['reward'])):
+        raise TransitionError('transition contains NaN or Inf')
+    return out
