@@ -1,0 +1,370 @@
+"""Pure logic behind policy_node: input gating, watchdog, statistics, effort mapping, exploration noise.
+
+Nothing here imports rclpy or message types; the node converts messages to numpy at the edge and calls
+`PolicyCore`, so every safety rule is unit-testable without DDS. The observation itself is rebuilt by
+sim_bridge.spec.ObservationBuilder, the same code that describes the env in the checkpoint manifest.
+"""
+import math
+
+import numpy as np
+
+from sim_bridge.spec import ActionMap, ObservationBuilder
+
+# Why a state message produced no actor command. Each is counted and logged (throttled) by the node.
+REJECT_REASONS = (
+    'missing_joint',        # a joint the observation needs is not in the message
+    'duplicate_name',       # the same joint name twice in one message
+    'length_mismatch',      # position/velocity arrays not as long as name
+    'non_finite',           # NaN or +-Inf in a value the observation uses
+    'out_of_order',         # stamp older than the last answered one
+    'stale',                # stamp older than max_state_age against the node clock
+    'missing_odom',         # floating-base model, no odometry with this stamp
+    'bad_odom',             # odometry with NaN/Inf or a zero quaternion
+    'actor_non_finite',     # the actor produced NaN/Inf (never published)
+)
+
+
+def linear_schedule(start, end, duration, t):
+    """Same schedule as the trainer's exploration noise (policies.ddpg.linear_schedule)."""
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(1.0, t / duration)
+
+
+class RejectCounters:
+    """Counts per reason, and decides when a reason may be logged again (one line per reason per period)."""
+
+    def __init__(self, throttle_s=1.0):
+        self.throttle_s = float(throttle_s)
+        self.counts = {r: 0 for r in REJECT_REASONS}
+        self._last_log = {}
+        self._suppressed = {}
+
+    def count(self, reason, now):
+        """Record one rejection; returns how many repeats were suppressed since the last line, or None
+        when this one must stay quiet (throttled)."""
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        last = self._last_log.get(reason)
+        if last is None or now - last >= self.throttle_s:
+            self._last_log[reason] = now
+            return self._suppressed.pop(reason, 0)
+        self._suppressed[reason] = self._suppressed.get(reason, 0) + 1
+        return None
+
+    @property
+    def total(self):
+        return sum(self.counts.values())
+
+
+class StampGate:
+    """Exactly one command per state stamp: a new (later) stamp passes, a republished stamp is answered
+    only once, an earlier stamp is out of order. Stamps are integer nanoseconds (exact compare)."""
+
+    def __init__(self):
+        self.last = None
+
+    def classify(self, stamp_ns):
+        if self.last is None or stamp_ns > self.last:
+            return 'new'
+        return 'duplicate' if stamp_ns == self.last else 'out_of_order'
+
+    def accept(self, stamp_ns):
+        self.last = stamp_ns
+
+    def reset(self):
+        self.last = None
+
+
+class Watchdog:
+    """Fires once when no input has been fed for `timeout` seconds, then stays quiet until input returns."""
+
+    def __init__(self, timeout):
+        self.timeout = float(timeout)
+        self.last_feed = None
+        self.fired = False
+
+    def feed(self, now):
+        self.last_feed = now
+        self.fired = False
+
+    def check(self, now):
+        """True exactly once per silence longer than the timeout (never before the first input)."""
+        if self.timeout <= 0 or self.last_feed is None or self.fired:
+            return False
+        if now - self.last_feed >= self.timeout:
+            self.fired = True
+            return True
+        return False
+
+    def reset(self):
+        self.last_feed = None
+        self.fired = False
+
+
+class LatencyStats:
+    """Last `capacity` samples in a preallocated ring; percentiles on demand (diagnostics rate, not per step)."""
+
+    def __init__(self, capacity=4096):
+        self.buf = np.zeros(int(capacity), dtype=np.float64)
+        self.n = 0
+
+    def add(self, seconds):
+        self.buf[self.n % self.buf.size] = seconds
+        self.n += 1
+
+    def samples(self):
+        return self.buf[:min(self.n, self.buf.size)]
+
+    def percentile(self, q):
+        s = self.samples()
+        return float(np.percentile(s, q)) if s.size else math.nan
+
+
+class RateMeter:
+    """Events per second over the window since the last `rate()` call."""
+
+    def __init__(self, now=0.0):
+        self.count = 0
+        self.t0 = now
+
+    def tick(self):
+        self.count += 1
+
+    def rate(self, now):
+        dt = now - self.t0
+        r = self.count / dt if dt > 0 else 0.0
+        self.count, self.t0 = 0, now
+        return r
+
+
+def stamp_to_ns(sec, nanosec):
+    return int(sec) * 1_000_000_000 + int(nanosec)
+
+
+class EffortMapper:
+    """Actor action (env action units = MuJoCo ctrl) -> efforts in the command joint order, clamped.
+
+    The gear is applied by sim_bridge.spec.ActionMap (the one effort<->ctrl conversion in the project); the
+    clamp to effort_range means a drifting actor can never command more than the actuator allows. For
+    actions inside the action box (every actor output) the clamp is a no-op, so the bridge's ctrl is
+    bit-identical to offline evaluation's.
+    """
+
+    def __init__(self, action_spec, command_joints=None):
+        self.amap = ActionMap(action_spec)
+        joints = self.amap.joints
+        command_joints = list(command_joints) if command_joints else joints
+        if sorted(command_joints) != sorted(joints) or len(set(command_joints)) != len(command_joints):
+            raise ValueError('command joints %s do not match the checkpoint actuated joints %s'
+                             % (command_joints, joints))
+        self.command_joints = command_joints
+        self.perm = np.array([joints.index(j) for j in command_joints], dtype=np.intp)
+        self.zero = np.zeros(len(joints), dtype=np.float64)
+
+    def __call__(self, action):
+        effort = np.clip(self.amap.ctrl_to_effort(action), self.amap.effort_lo, self.amap.effort_hi)
+        return effort[self.perm]
+
+
+class ExplorationNoise:
+    """Gaussian action noise for data collection, the trainer's convention: a + N(0, sigma) * (high-low)/2,
+    clipped to the action box, sigma annealed linearly from sigma_start to sigma_end over anneal_steps."""
+
+    def __init__(self, low, high, sigma_start, sigma_end=None, anneal_steps=0, seed=0):
+        self.low = np.asarray(low, dtype=np.float64)
+        self.high = np.asarray(high, dtype=np.float64)
+        self.half = (self.high - self.low) / 2
+        self.sigma_start = float(sigma_start)
+        self.sigma_end = float(sigma_start if sigma_end is None else sigma_end)
+        self.anneal_steps = int(anneal_steps)
+        self.rng = np.random.default_rng(int(seed))
+        self.steps = 0
+
+    def sigma(self):
+        return linear_schedule(self.sigma_start, self.sigma_end, self.anneal_steps, self.steps)
+
+    def __call__(self, action):
+        s = self.sigma()
+        self.steps += 1
+        return np.clip(action + self.rng.normal(0.0, s, action.shape) * self.half, self.low, self.high)
+
+
+def checkpoint_problems(manifest, command_joints=None, seen_joints=None):
+    """Why a checkpoint cannot drive these joints (empty list = servable). Pure: manifest dicts only."""
+    probs = []
+    obs_spec, act_spec = manifest.get('observation_spec'), manifest.get('action_spec')
+    if not isinstance(obs_spec, dict) or 'elements' not in obs_spec:
+        return ['manifest has no observation_spec with elements']
+    if not isinstance(act_spec, dict) or not act_spec.get('joints') or act_spec.get('gear') is None:
+        return ['manifest action_spec names no actuated joints with gear (not a MuJoCo-joint policy)']
+    if not obs_spec.get('ros_observable', all(e.get('source') != 'extra' for e in obs_spec['elements'])):
+        extra = [e.get('name') for e in obs_spec['elements'] if e.get('source') not in ('joint_states', 'odom')]
+        probs.append('observation elements %s are not observable on joint_states/odom' % extra[:6])
+    actor = (manifest.get('networks') or {}).get('actor') or {}
+    if actor.get('obs_dim') not in (None, obs_spec.get('dim')):
+        probs.append('actor obs_dim %s != observation_spec dim %s' % (actor.get('obs_dim'), obs_spec.get('dim')))
+    if actor.get('act_dim') not in (None, len(act_spec['joints'])):
+        probs.append('actor act_dim %s != %d actuated joints' % (actor.get('act_dim'), len(act_spec['joints'])))
+    if command_joints and sorted(command_joints) != sorted(act_spec['joints']):
+        probs.append('command joints %s != checkpoint actuated joints %s' % (list(command_joints),
+                                                                           act_spec['joints']))
+    if seen_joints is not None:
+        need = {e['joint'] for e in obs_spec['elements'] if e.get('source') == 'joint_states'}
+        missing = sorted(need - set(seen_joints))
+        if missing:
+            probs.append('joints %s needed by the observation are not in joint_states %s'
+                         % (missing, sorted(seen_joints)))
+    return probs
+
+
+class Served:
+    """One loaded checkpoint ready to serve: actor, observation builder, effort mapper (swapped as a unit)."""
+
+    def __init__(self, actor, checkpoint_id, command_joints=None, explore=None):
+        self.actor = actor
+        self.manifest = actor.manifest
+        self.checkpoint_id = checkpoint_id
+        self.obs = ObservationBuilder(self.manifest['observation_spec'])
+        self.efforts = EffortMapper(self.manifest['action_spec'], command_joints)
+        self.required_joints = set(self.obs.required_joints)
+        self.explore = explore  # ExplorationNoise or None (deterministic)
+
+    def action(self, obs):
+        a = np.asarray(self.actor.act(obs), dtype=np.float64)
+        return self.explore(a) if self.explore is not None else a
+
+
+class Decision:
+    """What the node does with one input: publish `effort` (or nothing when None), and why."""
+    __slots__ = ('effort', 'reason', 'detail', 'obs', 'action')
+
+    def __init__(self, effort, reason=None, detail='', obs=None, action=None):
+        self.effort, self.reason, self.detail, self.obs, self.action = effort, reason, detail, obs, action
+
+
+class PolicyCore:
+    """Per-message serving logic: stamp gate, validation, observation, actor, effort, safe fallbacks.
+
+    on_bad_input: 'zero' publishes zero effort, 'hold' republishes the last actor command (zero if none).
+    max_state_age: seconds; a state older than that against `now_ns` is stale (0 disables).
+    odom_max_skew: seconds; 0 pairs joint_states with odometry of exactly the same stamp (lockstep sim),
+    otherwise the latest odometry within the skew is used (robots with separate odometry sources).
+    """
+
+    def __init__(self, served, on_bad_input='zero', max_state_age=0.0, odom_max_skew=0.0):
+        if on_bad_input not in ('zero', 'hold'):
+            raise ValueError("on_bad_input must be 'zero' or 'hold', got %r" % on_bad_input)
+        self.served = served
+        self.on_bad_input = on_bad_input
+        self.max_age_ns = int(max_state_age * 1e9)
+        self.odom_skew_ns = int(odom_max_skew * 1e9)
+        self.gate = StampGate()
+        self.last_effort = None
+        self.odom = None          # (stamp_ns, dict) latest good odometry
+        self.pending = None       # joint_states waiting for odometry of the same stamp
+        self.answered = 0
+        self.republished = 0      # same-stamp states not answered twice (the lockstep handshake)
+
+    def swap(self, served):
+        """Atomically serve another checkpoint from the next message on (command joints must match)."""
+        if served.efforts.command_joints != self.served.efforts.command_joints:
+            raise ValueError('new checkpoint commands %s, node commands %s' % (
+                served.efforts.command_joints, self.served.efforts.command_joints))
+        self.served = served
+        self.pending = None
+
+    def zero(self):
+        return self.served.efforts.zero.copy()
+
+    def _fallback(self, reason, detail):
+        eff = self.last_effort if (self.on_bad_input == 'hold' and self.last_effort is not None) else self.zero()
+        return Decision(eff, reason, detail)
+
+    def on_odom(self, stamp_ns, odom):
+        """Odometry in: {'position', 'orientation' (w,x,y,z), 'linear', 'angular'}. May complete a pending
+        joint state; returns its Decision or None."""
+        vals = np.concatenate([odom['position'], odom['orientation'], odom['linear'], odom['angular']])
+        p = self.pending
+        if not np.isfinite(vals).all() or not np.any(odom['orientation']):
+            if p is not None and p[0] == stamp_ns:  # the state waiting for this odometry is answered safely
+                self.pending = None
+                self.gate.accept(stamp_ns)
+                return self._fallback('bad_odom', 'odometry has NaN/Inf or a zero quaternion')
+            return Decision(None, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
+        self.odom = (stamp_ns, odom)
+        if p is not None and self.gate.classify(p[0]) == 'new' and (
+                p[0] == stamp_ns or (self.odom_skew_ns and abs(p[0] - stamp_ns) <= self.odom_skew_ns)):
+            self.pending = None
+            return self._answer(*p, odom=odom)
+        return None
+
+    def on_joint_state(self, stamp_ns, names, position, velocity, effort=None, now_ns=None):
+        kind = self.gate.classify(stamp_ns)
+        if kind == 'duplicate':
+            self.republished += 1
+            return Decision(None)
+        if kind == 'out_of_order':
+            return self._fallback('out_of_order', 'stamp %d ns is older than the last answered %d ns'
+                                  % (stamp_ns, self.gate.last))
+        if self.served.obs.needs_odom:
+            o = self.odom
+            paired = o is not None and (o[0] == stamp_ns or (
+                self.odom_skew_ns and abs(o[0] - stamp_ns) <= self.odom_skew_ns))
+            if not paired and (o is None or o[0] < stamp_ns or self.odom_skew_ns):
+                self.pending = (stamp_ns, names, position, velocity, effort, now_ns)  # answered when odom lands
+                return Decision(None)
+            if not paired:
+                self.gate.accept(stamp_ns)
+                return self._fallback('missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)'
+                                      % (stamp_ns, o[0]))
+            return self._answer(stamp_ns, names, position, velocity, effort, now_ns, odom=o[1])
+        return self._answer(stamp_ns, names, position, velocity, effort, now_ns)
+
+    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None):
+        # One command per stamp, whatever it is: a rejected state republished with the same stamp (the
+        # lockstep handshake) must not inject a second command into the same simulation step.
+        self.gate.accept(stamp_ns)
+        if self.max_age_ns and now_ns is not None and now_ns - stamp_ns > self.max_age_ns:
+            return self._fallback('stale', 'state is %.3f s old (max_state_age %.3f s)'
+                                  % ((now_ns - stamp_ns) / 1e9, self.max_age_ns / 1e9))
+        return self._serve(stamp_ns, names, position, velocity, effort, odom=odom)
+
+    def _serve(self, stamp_ns, names, position, velocity, effort=None, odom=None):
+        s = self.served
+        n = len(names)
+        if len(position) != n or len(velocity) != n:
+            return self._fallback('length_mismatch', 'joint_states has %d names, %d positions, %d velocities'
+                                  % (n, len(position), len(velocity)))
+        position = np.asarray(position, dtype=np.float64)
+        velocity = np.asarray(velocity, dtype=np.float64)
+        if not (np.isfinite(position).all() and np.isfinite(velocity).all()):
+            bad = sorted(nm for nm, p, v in zip(names, position, velocity)
+                         if not (math.isfinite(p) and math.isfinite(v)) and nm in s.required_joints)
+            if bad:  # NaN in a joint the observation does not use is ignored, like any extra joint
+                return self._fallback('non_finite', 'NaN/Inf in joint_states for %s' % bad)
+        try:
+            obs = s.obs.build(names, position, velocity, effort, odom=odom)
+        except KeyError as e:
+            if len(set(names)) != n:
+                dup = sorted({x for x in names if list(names).count(x) > 1})
+                return self._fallback('duplicate_name', 'joint names %s appear more than once' % dup)
+            missing = sorted(s.required_joints - set(names))
+            return self._fallback('missing_joint', 'joint_states lacks %s (%s)' % (missing, e))
+        except ValueError as e:
+            return self._fallback('length_mismatch', str(e))
+        if not np.isfinite(obs).all():
+            return self._fallback('non_finite', 'observation has NaN/Inf (effort field?)')
+        action = s.action(obs)
+        if action.shape != s.efforts.zero.shape or not np.isfinite(action).all():
+            return self._fallback('actor_non_finite', 'actor output %s is not finite' % action)
+        eff = s.efforts(action)
+        self.last_effort = eff
+        self.answered += 1
+        return Decision(eff, obs=obs, action=action)
+
+    def reset_inputs(self):
+        """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again)."""
+        self.gate.reset()
+        self.odom = None
+        self.pending = None
+        self.last_effort = None

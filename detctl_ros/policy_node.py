@@ -1,0 +1,393 @@
+"""policy_node: serve a trained DDPG/TD3 actor on ROS 2 topics, deterministically and safely.
+
+    ros2 run detctl_ros policy_node --ros-args -p checkpoint:=runs/.../final
+
+joint_states (+ odom for floating-base models) in, effort_controller/commands out, one command per state
+stamp. A managed (lifecycle) node: configure = load + validate, activate = serve, deactivate = zero effort,
+cleanup = unload; `autostart` (default true) walks configure -> activate at start. All decisions are in
+detctl_ros.policy_logic (pure); this file converts messages at the edge and wires ROS entities.
+"""
+import array
+import os
+import queue
+import signal
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from detctl_ros.policy_logic import (REJECT_REASONS, ExplorationNoise, LatencyStats, PolicyCore, RateMeter,
+                                     RejectCounters, Served, Watchdog, checkpoint_problems)
+
+# Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                       durability=DurabilityPolicy.VOLATILE)
+# Announcements are latched so an explorer started after the trainer still gets the newest actor.
+ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def checkpoint_id(path, manifest):
+    """Short identity of what is served: directory name, step count and weights hash prefix."""
+    return '%s@%s:%s' % (os.path.basename(os.path.normpath(path)), manifest.get('env_steps'),
+                         str(manifest.get('weights_sha256', ''))[:12])
+
+
+def load_served(path, backend='torch', command_joints=None, seen_joints=None, explore=None, probe_obs=None):
+    """Load + validate a checkpoint; raises with a clear reason. Runs in the loader thread."""
+    from policies.checkpoint import CheckpointError, load_manifest
+    manifest = load_manifest(path)  # cheap checks first: a bad manifest fails before any weights are read
+    probs = checkpoint_problems(manifest, command_joints, seen_joints)
+    if probs:
+        raise CheckpointError('%s cannot drive these joints: %s' % (path, '; '.join(probs)))
+    if backend == 'onnx':
+        from policies.export import load_onnx_actor
+        actor = load_onnx_actor(path)
+    else:
+        from policies.actor import load_actor
+        actor = load_actor(path)
+    served = Served(actor, checkpoint_id(path, actor.manifest), command_joints, explore)
+    probe = probe_obs if probe_obs is not None else np.zeros(served.obs.dim)
+    a = np.asarray(actor.act(probe), dtype=np.float64)  # a forward pass before it may serve
+    if a.shape != served.efforts.zero.shape or not np.isfinite(a).all():
+        raise CheckpointError('%s: actor output %s on a probe observation is not %d finite values'
+                              % (path, a, served.efforts.zero.size))
+    served.path = path
+    return served
+
+
+class PolicyNode(LifecycleNode):
+
+    def __init__(self):
+        super().__init__('policy_node')
+        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
+        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve (changing it hot-reloads)'))
+        self.declare_parameter('autostart', True, d('configure and activate at start'))
+        self.declare_parameter('backend', 'torch', d("'torch' (fp32, one thread) or 'onnx' (onnxruntime)"))
+        self.declare_parameter('command_joints', [''], d('command joint order (default: the checkpoint\'s '
+                                                         'actuated joints, as the bridge expects)'))
+        self.declare_parameter('on_bad_input', 'zero', d("'zero' effort or 'hold' the last command"))
+        self.declare_parameter('watchdog_timeout', 0.5, d('s without joint_states before zero effort (0=off)'))
+        self.declare_parameter('watchdog_period', 0.05, d('s between watchdog checks'))
+        self.declare_parameter('max_state_age', 0.0, d('s; states older than this vs the node clock are '
+                                                       'rejected (0=off; use with use_sim_time)'))
+        self.declare_parameter('odom_max_skew', 0.0, d('s; 0 pairs odom with joint_states of the same stamp'))
+        self.declare_parameter('mode', 'deterministic', d("'deterministic' or 'explore' (Gaussian noise)"))
+        self.declare_parameter('explore_sigma', 0.1, d('explore noise std, fraction of half the action range'))
+        self.declare_parameter('explore_sigma_end', -1.0, d('sigma after annealing (<0: no annealing)'))
+        self.declare_parameter('explore_anneal_steps', 0, d('commands over which sigma anneals linearly'))
+        self.declare_parameter('explore_seed', 0, d('seed of the exploration noise'))
+        self.declare_parameter('follow_topic', '', d('std_msgs/String topic announcing new checkpoints '
+                                                     '(e.g. /trainer/new_policy); empty = do not follow'))
+        self.declare_parameter('diagnostics_period', 1.0, d('s between /diagnostics messages'))
+        self.declare_parameter('log_throttle', 1.0, d('s between repeated log lines of one rejection reason'))
+
+        self.counters = RejectCounters(self.get_parameter('log_throttle').value)
+        self.latency = LatencyStats()
+        self.input_rate = RateMeter(time.monotonic())
+        self.command_rate = RateMeter(time.monotonic())
+        self.watchdog = Watchdog(self.get_parameter('watchdog_timeout').value)
+        self.core = None            # PolicyCore while configured
+        self.active = False
+        self.ready = None           # a validated Served from the loader thread, swapped in by the next state
+        self.watchdog_trips = 0
+        self.reloads, self.reload_failures, self.last_reload = 0, 0, 'none'
+        self.seen_joints = None
+        self.last_obs = None
+        self.explore = None
+        self._loads = queue.Queue()
+        self._loader = threading.Thread(target=self._loader_loop, name='checkpoint-loader', daemon=True)
+        self._loader.start()
+        self._cmd = Float64MultiArray()
+
+        self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
+        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        follow = self.get_parameter('follow_topic').value
+        if follow:
+            self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
+        self.create_service(Trigger, '~/reload', self.on_reload)
+        self.create_timer(self.get_parameter('watchdog_period').value, self.on_watchdog)
+        self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+
+    # ------------------------------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        path = self.get_parameter('checkpoint').value
+        if not path:
+            self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir>')
+            return TransitionCallbackReturn.FAILURE
+        self.explore = self._make_explore(path)
+        try:
+            served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
+                                 None, self.explore)
+            self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
+                                   self.get_parameter('max_state_age').value,
+                                   self.get_parameter('odom_max_skew').value)
+        except Exception as e:  # noqa: BLE001 - any load failure is reported, never a crash
+            self.get_logger().error('configure failed: %s' % e)
+            return TransitionCallbackReturn.FAILURE
+        self.get_logger().info('serving %s (%s, %s) -> %s' % (served.checkpoint_id, served.manifest.get('env_id'),
+                               self.get_parameter('mode').value, served.efforts.command_joints))
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        self.core.reset_inputs()
+        self.watchdog.reset()
+        self.active = True
+        return super().on_activate(state)
+
+    def on_deactivate(self, state):
+        self.active = False
+        self.publish_zero('deactivated')
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state):
+        self.core, self.ready = None, None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        if self.active:
+            self.active = False
+            self.publish_zero('shutdown')
+        return TransitionCallbackReturn.SUCCESS
+
+    # ------------------------------------------------------------------------------------ inputs
+    def on_joint_state(self, msg):
+        t0 = time.perf_counter()
+        self.watchdog.feed(time.monotonic())
+        self.input_rate.tick()
+        core = self.core
+        if not self.active or core is None:
+            return
+        if self.ready is not None:  # hot reload: between two commands, never within one
+            self._swap(self.ready)
+        st = msg.header.stamp
+        now_ns = self.get_clock().now().nanoseconds if core.max_age_ns else None
+        self.seen_joints = msg.name
+        d = core.on_joint_state(st.sec * 1_000_000_000 + st.nanosec, msg.name, msg.position, msg.velocity,
+                                msg.effort, now_ns)
+        self._act(d, t0)
+
+    def on_odom(self, msg):
+        core = self.core
+        if not self.active or core is None or not core.served.obs.needs_odom:
+            return
+        t0 = time.perf_counter()
+        p, q, v, w = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist.linear, msg.twist.twist.angular
+        odom = {'position': np.array([p.x, p.y, p.z]), 'orientation': np.array([q.w, q.x, q.y, q.z]),
+                'linear': np.array([v.x, v.y, v.z]), 'angular': np.array([w.x, w.y, w.z])}
+        st = msg.header.stamp
+        d = core.on_odom(st.sec * 1_000_000_000 + st.nanosec, odom)
+        if d is not None:
+            self._act(d, t0)
+
+    def _act(self, d, t0):
+        if d.reason is not None:
+            self._reject(d.reason, d.detail)
+        if d.effort is None:
+            return
+        if d.obs is not None:
+            self.last_obs = d.obs
+        self._publish(d.effort)
+        self.latency.add(time.perf_counter() - t0)
+
+    def _publish(self, effort):
+        self._cmd.data = array.array('d', effort.tobytes())
+        self.pub.publish(self._cmd)
+        self.command_rate.tick()
+
+    def publish_zero(self, why):
+        if self.core is not None:
+            self._publish(self.core.zero())
+            self.get_logger().info('zero effort published (%s)' % why)
+
+    def _reject(self, reason, detail):
+        suppressed = self.counters.count(reason, time.monotonic())
+        if suppressed is not None:
+            more = ' (+%d similar suppressed)' % suppressed if suppressed else ''
+            self.get_logger().warning('rejected state [%s]: %s -> %s effort%s' % (
+                reason, detail, self.get_parameter('on_bad_input').value, more))
+
+    def on_watchdog(self):
+        if self.active and self.watchdog.check(time.monotonic()):
+            self.watchdog_trips += 1
+            self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
+                                      % self.watchdog.timeout)
+            self.publish_zero('watchdog')
+
+    # ------------------------------------------------------------------------------------ hot reload
+    def _command_joints(self):
+        j = [x for x in self.get_parameter('command_joints').value if x]
+        if not j and self.core is not None:
+            j = self.core.served.efforts.command_joints
+        return j or None
+
+    def _make_explore(self, path):
+        if self.get_parameter('mode').value != 'explore':
+            return None
+        from policies.checkpoint import load_manifest
+        spec = load_manifest(path)['action_spec']
+        end = self.get_parameter('explore_sigma_end').value
+        sigma = self.get_parameter('explore_sigma').value
+        return ExplorationNoise(spec['low'], spec['high'], sigma, end if end >= 0 else sigma,
+                                self.get_parameter('explore_anneal_steps').value,
+                                self.get_parameter('explore_seed').value)
+
+    def request_reload(self, path, why):
+        self._loads.put((path, why))
+
+    def _loader_loop(self):
+        while True:
+            path, why = self._loads.get()
+            if path is None:
+                return
+            while not self._loads.empty():  # only the newest request matters
+                path, why = self._loads.get()
+                if path is None:
+                    return
+            try:
+                served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
+                                     self.seen_joints, self.explore, self.last_obs)
+            except Exception as e:  # noqa: BLE001 - a bad checkpoint never replaces the served one
+                self.reload_failures += 1
+                self.last_reload = 'refused %s: %s' % (path, e)
+                self.get_logger().error('hot reload (%s) refused, still serving %s: %s' % (
+                    why, self.core.served.checkpoint_id if self.core else 'nothing', e))
+                continue
+            self.ready = served
+
+    def _swap(self, served):
+        self.ready = None
+        old = self.core.served.checkpoint_id
+        try:
+            self.core.swap(served)
+        except ValueError as e:
+            self.reload_failures += 1
+            self.last_reload = 'refused %s: %s' % (served.path, e)
+            self.get_logger().error('hot reload refused: %s' % e)
+            return
+        self.reloads += 1
+        self.last_reload = 'ok %s' % served.checkpoint_id
+        self.get_logger().info('hot reload: %s -> %s' % (old, served.checkpoint_id))
+
+    def on_set_parameters(self, params):
+        for p in params:
+            if p.name == 'checkpoint' and self.core is not None and p.value:
+                from policies.checkpoint import CheckpointError, load_manifest
+                try:  # quick manifest checks answer the `ros2 param set` at once; weights load in background
+                    probs = checkpoint_problems(load_manifest(p.value), self._command_joints(), self.seen_joints)
+                except CheckpointError as e:
+                    probs = [str(e)]
+                if probs:
+                    self.reload_failures += 1
+                    self.last_reload = 'refused %s: %s' % (p.value, '; '.join(probs))
+                    return SetParametersResult(successful=False, reason='; '.join(probs))
+                self.request_reload(p.value, 'parameter')
+            elif p.name in ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period',
+                            'diagnostics_period') and self.core is not None:
+                return SetParametersResult(successful=False, reason='%s is read at configure; cleanup and '
+                                           'configure again to change it' % p.name)
+            elif p.name == 'watchdog_timeout':
+                self.watchdog.timeout = float(p.value)
+        return SetParametersResult(successful=True)
+
+    def on_reload(self, request, response):
+        path = self.get_parameter('checkpoint').value
+        if self.core is None:
+            response.success, response.message = False, 'not configured'
+        else:
+            self.request_reload(path, 'service')
+            response.success = True
+            response.message = 'loading %s in the background; the outcome is logged and on /diagnostics' % path
+        return response
+
+    def on_announcement(self, msg):
+        if self.core is not None and msg.data:
+            self.get_logger().info('trainer announced %s' % msg.data)
+            self.request_reload(msg.data, 'announcement')
+
+    # ------------------------------------------------------------------------------------ diagnostics
+    def publish_diagnostics(self):
+        now = time.monotonic()
+        st = DiagnosticStatus(name='%s: policy' % self.get_fully_qualified_name(), hardware_id='detctl_ros')
+        served = self.core.served if self.core is not None else None
+        if served is None:
+            st.level, st.message = DiagnosticStatus.ERROR, 'no checkpoint loaded'
+        elif not self.active:
+            st.level, st.message = DiagnosticStatus.WARN, 'inactive'
+        elif self.watchdog.fired:
+            st.level, st.message = DiagnosticStatus.WARN, 'no joint_states (watchdog)'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'serving'
+        vals = {
+            'checkpoint': served.checkpoint_id if served else '',
+            'checkpoint_path': getattr(served, 'path', '') if served else '',
+            'mode': self.get_parameter('mode').value,
+            'input_rate_hz': '%.1f' % self.input_rate.rate(now),
+            'command_rate_hz': '%.1f' % self.command_rate.rate(now),
+            'latency_p50_us': '%.1f' % (self.latency.percentile(50) * 1e6),
+            'latency_p99_us': '%.1f' % (self.latency.percentile(99) * 1e6),
+            'commands': str(self.core.answered if self.core else 0),
+            'republished_ignored': str(self.core.republished if self.core else 0),
+            'rejected_total': str(self.counters.total),
+            'watchdog_trips': str(self.watchdog_trips),
+            'reloads': str(self.reloads),
+            'reload_failures': str(self.reload_failures),
+            'last_reload': self.last_reload,
+        }
+        if served is not None and served.explore is not None:
+            vals['explore_sigma'] = '%.4f' % served.explore.sigma()
+        vals.update({'rejected_' + r: str(self.counters.counts.get(r, 0)) for r in REJECT_REASONS})
+        st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def stop_loader(self):
+        self._loads.put((None, None))
+
+
+def main(args=None):
+    # Our own SIGINT/SIGTERM handling: rclpy's default handler shuts the context down before we could
+    # publish the final zero-effort command.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    handler = lambda signum, frame: stop.append(signum)  # noqa: E731
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    import torch
+    torch.set_num_threads(1)  # deterministic, and the control loop must not fight torch's thread pool
+    node = PolicyNode()
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    if node.get_parameter('autostart').value:
+        if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
+            node.trigger_activate()
+    try:
+        while rclpy.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        if node.active:
+            node.active = False
+            node.publish_zero('signal %s' % (stop[0] if stop else 'exit'))
+            node.pub.wait_for_all_acked(rclpy.duration.Duration(seconds=1.0))
+        node.stop_loader()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
