@@ -48,6 +48,11 @@ def parse_set(item):
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
         value = raw
+    if isinstance(value, str):
+        try:  # YAML 1.1 reads '1e-3' as a string; users mean the number
+            value = float(value)
+        except ValueError:
+            pass
     return key.split('.'), value
 
 

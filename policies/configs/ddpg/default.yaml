@@ -29,3 +29,4 @@ save_replay: true
 log_every: 1000
 threads: 1
 env_kwargs: {}
+tensorboard: true

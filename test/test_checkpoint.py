@@ -1,0 +1,106 @@
+"""Checkpoint round trip and refusal of corrupt, truncated, foreign, mis-shaped and pickled files."""
+import json
+import os
+import pickle
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from policies.actor import load_actor
+from policies.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from policies.networks import Actor, actor_spec
+
+
+def _make(tmp_path, name='ck'):
+    torch.manual_seed(0)
+    actor = Actor(5, 2, (8, 8), [-2.0, -1.0], [2.0, 1.0])
+    tensors = {'actor.' + k: v for k, v in actor.state_dict().items()}
+    manifest = {'algo': 'td3', 'networks': {'actor': actor_spec(5, 2, (8, 8), [-2.0, -1.0], [2.0, 1.0])},
+                'action_spec': {'low': [-2.0, -1.0], 'high': [2.0, 1.0], 'gear': None}, 'env_id': 'X'}
+    path = str(tmp_path / name)
+    save_checkpoint(path, tensors, manifest, extra={'train_state.json': b'{}'})
+    return path, actor
+
+
+def test_round_trip_gives_identical_actions(tmp_path):
+    path, actor = _make(tmp_path)
+    served = load_actor(path)
+    obs = np.random.default_rng(0).normal(size=(20, 5))
+    for o in obs:
+        with torch.no_grad():
+            want = actor(torch.as_tensor(o, dtype=torch.float32)[None])[0].numpy().astype(np.float64)
+        got = served.act(o)
+        assert got.dtype == np.float64 and got.tobytes() == want.tobytes()
+    assert set(os.listdir(path)) == {'weights.safetensors', 'manifest.json', 'train_state.json'}
+
+
+def test_overwrite_is_atomic_and_leaves_no_temp_dirs(tmp_path):
+    path, _ = _make(tmp_path)
+    path2, _ = _make(tmp_path)  # same name: replaces
+    assert path == path2
+    assert sorted(os.listdir(tmp_path)) == ['ck']
+    load_checkpoint(path)
+
+
+def test_corrupt_manifest_is_refused(tmp_path):
+    path, _ = _make(tmp_path)
+    with open(os.path.join(path, 'manifest.json'), 'r+') as f:
+        f.truncate(40)
+    with pytest.raises(CheckpointError, match='manifest.json is corrupt or truncated'):
+        load_actor(path)
+
+
+def test_truncated_weights_are_refused(tmp_path):
+    path, _ = _make(tmp_path)
+    w = os.path.join(path, 'weights.safetensors')
+    size = os.path.getsize(w)
+    with open(w, 'r+b') as f:
+        f.truncate(size // 2)
+    with pytest.raises(CheckpointError, match='weights.safetensors is corrupt or truncated'):
+        load_actor(path)
+
+
+def test_wrong_shapes_are_refused(tmp_path):
+    path, _ = _make(tmp_path)
+    m = json.load(open(os.path.join(path, 'manifest.json')))
+    m['networks']['actor']['hidden'] = [16, 8]
+    json.dump(m, open(os.path.join(path, 'manifest.json'), 'w'))
+    with pytest.raises(CheckpointError, match='shape'):
+        load_actor(path)
+
+
+def test_foreign_manifest_is_refused(tmp_path):
+    path, _ = _make(tmp_path)
+    json.dump({'hello': 1}, open(os.path.join(path, 'manifest.json'), 'w'))
+    with pytest.raises(CheckpointError, match='not a detctl-checkpoint manifest'):
+        load_actor(path)
+
+
+def test_pickle_files_are_refused_without_unpickling(tmp_path):
+    marker = tmp_path / 'pwned'
+
+    class Evil:
+        def __reduce__(self):
+            return (open, (str(marker), 'w'))
+
+    p = tmp_path / 'model.pt'
+    p.write_bytes(pickle.dumps(Evil()))
+    with pytest.raises(CheckpointError, match='pickle'):
+        load_actor(str(p))
+    # A pickle placed where the weights should be is refused too, and never executed.
+    path, _ = _make(tmp_path)
+    shutil.copy(p, os.path.join(path, 'weights.safetensors'))
+    with pytest.raises(CheckpointError, match='pickle'):
+        load_actor(path)
+    torch_file = tmp_path / 'ts.pt'
+    torch.save({'a': torch.zeros(2)}, str(torch_file))
+    with pytest.raises(CheckpointError, match='pickle'):
+        load_actor(str(torch_file))
+    assert not marker.exists()
+
+
+def test_missing_checkpoint_is_clear(tmp_path):
+    with pytest.raises(CheckpointError, match='does not exist'):
+        load_actor(str(tmp_path / 'nope'))

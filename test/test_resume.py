@@ -1,0 +1,38 @@
+"""Resume from a periodic checkpoint reproduces the uninterrupted run exactly (weights, optimiser, RNG, replay)."""
+import json
+import os
+import shutil
+
+import torch
+
+from policies import ddpg
+from policies.checkpoint import load_checkpoint
+from policies.config import load_config
+
+
+def _cfg(tmp, name, total, resume=None):
+    cfg = load_config('td3', 'InvertedPendulum-v5', sets=[
+        'hidden=[32,32]', 'learning_starts=300', 'batch_size=32', 'eval_every=100000', 'eval_episodes=2',
+        'checkpoint_every=600', 'tensorboard=false', 'log_every=100'])
+    cfg.update(total_steps=total, run_dir=os.path.join(tmp, name), resume=resume, progress=False, command='test')
+    return cfg
+
+
+def test_resume_continues_as_if_never_stopped(tmp_path):
+    tmp = str(tmp_path)
+    final_a = ddpg.train(_cfg(tmp, 'a', 1500))
+    latest = os.path.join(tmp, 'a', 'checkpoints', 'latest')
+    m = json.load(open(os.path.join(latest, 'manifest.json')))
+    assert 1200 <= m['env_steps'] < 1500, m['env_steps']
+    assert 'replay.npz' in m['files'] and 'train_state.safetensors' in m['files']
+    snap = os.path.join(tmp, 'snap')
+    shutil.copytree(latest, snap)
+
+    final_b = ddpg.train(_cfg(tmp, 'b', 1500, resume=snap))
+    ta, ma = load_checkpoint(final_a)
+    tb, mb = load_checkpoint(final_b)
+    assert ma['updates'] == mb['updates'] and ma['env_steps'] == mb['env_steps'] == 1500
+    assert set(ta) == set(tb)
+    for k in ta:
+        assert torch.equal(ta[k], tb[k]), k
+    assert ma['eval']['mean'] == mb['eval']['mean']
