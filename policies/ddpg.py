@@ -229,6 +229,23 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
     return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
 
 
+def restore(path, agent, buffer=None):
+    """Load weights, optimiser state, counters, torch RNG (and replay, if saved) from checkpoint `path`.
+
+    Returns (train_state dict, state tensors) so callers can restore their own RNGs / counters."""
+    from safetensors.torch import load_file
+    tensors, manifest = ckpt.load_checkpoint(path)
+    agent.load_tensors(tensors, path)
+    state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())
+    st = load_file(ckpt.check_file(path, 'train_state.safetensors', manifest))
+    agent.load_optimizer_tensors(st, state['optim'])
+    agent.critic_updates, agent.actor_updates = state['critic_updates'], state['actor_updates']
+    torch.set_rng_state(st['torch_rng'])
+    if buffer is not None and 'replay.npz' in (manifest.get('files') or {}):
+        buffer.load(ckpt.check_file(path, 'replay.npz', manifest))
+    return state, st
+
+
 def load_policy(path):
     return DeterministicActor.from_checkpoint(path)
 
@@ -257,18 +274,9 @@ def train(cfg):
     obs, _ = env.reset(seed=seed)
 
     if cfg.get('resume'):
-        tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
-        agent.load_tensors(tensors, cfg['resume'])
-        state = json.loads(open(ckpt.check_file(cfg['resume'], 'train_state.json', manifest)).read())
-        from safetensors.torch import load_file
-        st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
-        agent.load_optimizer_tensors(st, state['optim'])
-        agent.critic_updates, agent.actor_updates = state['critic_updates'], state['actor_updates']
-        torch.set_rng_state(st['torch_rng'])
+        state, st = restore(cfg['resume'], agent, buffer)
         np_rng.bit_generator.state = _bytes_json(st['numpy_rng'])
         step, episode = state['step'], state['episode']
-        if 'replay.npz' in (manifest.get('files') or {}):
-            buffer.load(ckpt.check_file(cfg['resume'], 'replay.npz', manifest))
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
         env.unwrapped.np_random.bit_generator.state = _bytes_json(st['env_rng'])
         obs, _ = env.reset()
