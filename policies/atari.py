@@ -14,7 +14,7 @@ training=False)` rebuilds the evaluation env from it, so `detctl eval` sees exac
 """
 import gymnasium as gym
 import numpy as np
-from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation, TimeLimit
+from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation, RecordEpisodeStatistics, TimeLimit
 
 _registered = False
 
@@ -213,6 +213,9 @@ def make_env(env_id, prep, training, render_mode=None, seed=None, env_kwargs=Non
         env = ActionRepeat(env, prep['frame_skip'])
     else:
         raise ValueError('unknown Atari preprocessing kind %r' % kind)
+    if training:
+        # Inside EpisodicLife, so info['episode'] reports whole games with the unclipped score.
+        env = RecordEpisodeStatistics(env)
     if training and prep['terminal_on_life_loss']:
         env = EpisodicLife(env)
     if _needs_fire(env, prep.get('fire_reset', 'auto')):

@@ -91,6 +91,10 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.body = build_body(spec)
         d = self.body.out_dim
+        h = spec.get('head_hidden', 0)
+        if h:  # e.g. the A3C paper's 256-unit FC layer after the conv stack
+            self.body = nn.Sequential(self.body, nn.Linear(d, h), nn.ReLU())
+            d = h
         self.continuous = spec['action'] == 'gaussian'
         self.pi = nn.Linear(d, spec['act_dim'])
         self.v = nn.Linear(d, 1)

@@ -1,0 +1,374 @@
+"""DQN family as one algorithm with two flags (registry names: dqn, ddqn, dueling, dddqn).
+
+  double: false   y = r + gamma (1 - done) max_a' Qhat(s', a')                      (Mnih et al. 2015)
+  double: true    y = r + gamma (1 - done) Qhat(s', argmax_a' Q(s', a'))            (seed eq. 3)
+  dueling: true   Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a')                       (seed eq. 5)
+
+Observations: stacked 84x84 frames (Nature CNN, frame-once replay), Atari RAM bytes (MLP 512-256-256)
+or plain vectors such as CartPole (MLP). Exploration: epsilon-greedy, linear in env steps (standard:
+1.0 -> 0.01 over 10 % of the steps) or in episodes (the seed: 0.6 -> 0.1 over 500 games). The seed's
+tricks are options: `write_prob` (randomly skip writing a transition) and `train_every` ("skip frame":
+one update every k env steps). Target net copied every `target_update_every` env steps (C).
+
+`load_policy` returns an epsilon-greedy policy with the checkpoint's `eval_epsilon` (0 = greedy, the
+literature evaluates Atari at 0.001-0.05) and a fixed-seed RNG, so an evaluation is reproducible.
+"""
+import json
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from policies import atari
+from policies import checkpoint as ckpt
+from policies.buffers import ReplayBuffer
+from policies.evaluate import evaluate
+from policies.frame_replay import FrameReplay
+from policies.logger import RunLogger
+from policies.networks import build_network
+from policies.networks_discrete import body_spec
+
+
+# ---- the definitions, as pure functions (unit-tested against their formulas) ----
+
+def td_target(rew, done, gamma, next_q_target, next_q_online=None):
+    """DQN target from the target net's Q(s', .); Double DQN when the online net's Q(s', .) is given:
+    the online net picks the action, the target net values it."""
+    if next_q_online is None:
+        next_v = next_q_target.max(dim=1).values
+    else:
+        next_v = next_q_target.gather(1, next_q_online.argmax(dim=1, keepdim=True)).squeeze(1)
+    return rew + gamma * (1.0 - done) * next_v
+
+
+def linear_schedule(start, end, duration, t):
+    if duration <= 0:
+        return end
+    return start + (end - start) * min(1.0, t / duration)
+
+
+def epsilon_at(cfg, step, games):
+    """Exploration rate after `step` env steps and `games` finished games (the schedule's clock is chosen by
+    eps_schedule: 'steps' over eps_fraction * total_steps, or 'episodes' over eps_episodes)."""
+    if cfg['eps_schedule'] == 'episodes':
+        return linear_schedule(cfg['eps_start'], cfg['eps_end'], cfg['eps_episodes'], games)
+    if cfg['eps_schedule'] == 'steps':
+        return linear_schedule(cfg['eps_start'], cfg['eps_end'], cfg['eps_fraction'] * cfg['total_steps'], step)
+    raise ValueError('eps_schedule must be "steps" or "episodes", got %r' % cfg['eps_schedule'])
+
+
+class DQN:
+    """Online and target Q-networks, Adam, and the update. The env loop lives in `train` below."""
+
+    def __init__(self, spec, cfg):
+        self.cfg = cfg
+        self.spec = spec
+        self.q = build_network(spec)
+        self.q_target = build_network(spec)
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.q_target.requires_grad_(False)
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], foreach=True)
+        self.updates = 0
+        self.last = {}
+
+    def update(self, batch):
+        cfg = self.cfg
+        obs, act, rew, next_obs, done = (batch[k] for k in ('obs', 'act', 'rew', 'next_obs', 'done'))
+        act = act.long().view(-1, 1)
+
+        # TD target from the frozen target net (Double DQN: action chosen by the online net).
+        with torch.no_grad():
+            next_q_target = self.q_target(next_obs)
+            next_q_online = self.q(next_obs) if cfg['double'] else None
+            y = td_target(rew, done, cfg['gamma'], next_q_target, next_q_online)
+
+        # Regress Q(s, a) onto y.
+        q_sa = self.q(obs).gather(1, act).squeeze(1)
+        loss = F.smooth_l1_loss(q_sa, y) if cfg['loss'] == 'huber' else F.mse_loss(q_sa, y)
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if cfg['max_grad_norm']:
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), cfg['max_grad_norm'])
+        self.opt.step()
+        self.updates += 1
+        self.last = {'loss': loss, 'q': q_sa}
+
+    @torch.no_grad()
+    def sync_target(self):
+        self.q_target.load_state_dict(self.q.state_dict())
+
+    def losses(self):
+        """Scalars for logging; .item() only here so the update itself never syncs."""
+        if not self.last:
+            return {}
+        return {'loss': float(self.last['loss'].detach()), 'q_mean': float(self.last['q'].detach().mean())}
+
+    @torch.inference_mode()
+    def greedy(self, obs):
+        return int(self.q(torch.as_tensor(obs).unsqueeze(0)).argmax(dim=1)[0])
+
+    def tensors(self):
+        return {**ckpt.state_dict_prefixed('q', self.q), **ckpt.state_dict_prefixed('q_target', self.q_target)}
+
+    def load_tensors(self, tensors, source):
+        ckpt.load_module_from(tensors, 'q', self.q, source)
+        ckpt.load_module_from(tensors, 'q_target', self.q_target, source)
+
+
+class QPolicy:
+    """Served/evaluated policy: argmax Q, with probability `epsilon` a uniform action from a seeded RNG."""
+
+    def __init__(self, q, n_actions, epsilon=0.0, seed=0, manifest=None):
+        self.q = q.eval()
+        self.n_actions = n_actions
+        self.epsilon = float(epsilon)
+        self.rng = np.random.default_rng(seed)
+        self.manifest = manifest or {}
+
+    @torch.inference_mode()
+    def act(self, obs):
+        if self.epsilon > 0 and self.rng.random() < self.epsilon:
+            return np.int64(self.rng.integers(self.n_actions))
+        return np.int64(self.q(torch.as_tensor(np.asarray(obs)).unsqueeze(0)).argmax(dim=1)[0])
+
+
+# ---- envs ----
+
+def obs_kind(cfg):
+    if not atari.is_atari(cfg['env_id']):
+        return 'vector'
+    return 'pixels' if cfg.get('obs_type', 'pixels') == 'pixels' else 'ram'
+
+
+def make_train_env(cfg, prep):
+    if prep is not None:
+        return atari.make_env(cfg['env_id'], prep, training=True, seed=cfg['seed'], env_kwargs=cfg.get('env_kwargs'))
+    return gym.wrappers.RecordEpisodeStatistics(gym.make(cfg['env_id'], **(cfg.get('env_kwargs') or {})))
+
+
+def make_eval_env(manifest, render_mode=None):
+    prep = manifest.get('preprocessing')
+    if prep:
+        return atari.make_env(manifest['env_id'], prep, training=False, render_mode=render_mode,
+                              env_kwargs=manifest.get('env_kwargs'))
+    kwargs = dict(manifest.get('env_kwargs') or {})
+    if render_mode:
+        kwargs['render_mode'] = render_mode
+    return gym.make(manifest['env_id'], **kwargs)
+
+
+def load_policy(path, epsilon=None):
+    tensors, manifest = ckpt.load_checkpoint(path)
+    q = build_network(manifest['networks']['q'])
+    ckpt.load_module_from(tensors, 'q', q, path)
+    eps = manifest['config'].get('eval_epsilon', 0.0) if epsilon is None else epsilon
+    return QPolicy(q, manifest['networks']['q']['n_actions'], eps, seed=manifest.get('seed', 0), manifest=manifest)
+
+
+# ---- checkpoints (weights + manifest; resume state: Adam moments, RNGs, counters, optional replay) ----
+
+def optimizer_state(opt, name):
+    """Adam state as flat tensors + JSON-able scalars (never pickled)."""
+    sd = opt.state_dict()
+    tensors, meta = {}, {'param_groups': sd['param_groups'], 'steps': {}}
+    for pid, st in sd['state'].items():
+        for k, v in st.items():
+            if k == 'step':
+                meta['steps'][str(pid)] = float(v)
+            else:
+                tensors['%s.%s.%s' % (name, pid, k)] = v
+    return tensors, meta
+
+
+def load_optimizer_state(opt, name, tensors, meta):
+    state = {}
+    for pid, step in meta['steps'].items():
+        st = {'step': torch.tensor(step)}
+        for k in ('exp_avg', 'exp_avg_sq', 'square_avg'):
+            key = '%s.%s.%s' % (name, pid, k)
+            if key in tensors:
+                st[k] = tensors[key]
+        state[int(pid)] = st
+    opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
+
+
+def json_tensor(obj):
+    return torch.frombuffer(bytearray(json.dumps(obj).encode()), dtype=torch.uint8)
+
+
+def tensor_json(t):
+    return json.loads(bytes(t.numpy().tobytes()).decode())
+
+
+def observation_spec(env, kind):
+    shape = [int(s) for s in env.observation_space.shape]
+    return {'shape': shape, 'dim': int(np.prod(shape)), 'dtype': str(env.observation_space.dtype),
+            'kind': kind, 'ros_observable': False}
+
+
+def action_spec(env):
+    meanings = env.unwrapped.get_action_meanings() if hasattr(env.unwrapped, 'get_action_meanings') else None
+    return {'type': 'discrete', 'n': int(env.action_space.n), 'meanings': meanings, 'low': None, 'joints': None}
+
+
+def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None):
+    opt_tensors, opt_meta = optimizer_state(agent.opt, 'opt')
+    state = {**opt_tensors, 'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state),
+             'env_rng': json_tensor(env.unwrapped.np_random.bit_generator.state)}
+    from safetensors.torch import save_file
+    extra = {
+        'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state.items()}, p),
+        'train_state.json': json.dumps({**counters, 'updates': agent.updates, 'optim': opt_meta}).encode(),
+    }
+    if replay is not None:
+        extra['replay.npz'] = replay.save
+    manifest = {
+        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
+        'networks': {'q': agent.spec}, 'preprocessing': prep,
+        'observation_spec': observation_spec(env, obs_kind(cfg)), 'action_spec': action_spec(env),
+        'seed': cfg['seed'], 'env_steps': counters['step'], 'episodes': counters['episode'],
+        'games': counters['games'], 'updates': agent.updates, 'eval': eval_result,
+        'human_scores': atari.human_scores(cfg['env_id']), 'serve': {'network': 'q', 'dtype': 'float32'},
+        'resumable': True, **ckpt.provenance(),
+    }
+    return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
+
+
+def _evaluate(agent, cfg, eval_env, n_actions, step):
+    policy = QPolicy(agent.q, n_actions, cfg['eval_epsilon'], seed=cfg['seed'] + 20_000)
+    rets = evaluate(policy, eval_env, cfg['eval_episodes'], seed=cfg['seed'] + 10_000)
+    agent.q.train()
+    return {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step,
+            'epsilon': cfg['eval_epsilon']}, rets
+
+
+def train(cfg):
+    """Offline training loop. Checkpoints land at game boundaries; a resumed run starts a fresh game."""
+    torch.set_num_threads(int(cfg.get('threads', 1)))
+    seed = int(cfg['seed'])
+    run_dir = cfg['run_dir']
+    kind = obs_kind(cfg)
+    prep = atari.default_preprocessing(cfg['env_id'], cfg)
+    env = make_train_env(cfg, prep)
+    eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
+    n_actions = int(env.action_space.n)
+    spec = {'type': 'q_network', 'n_actions': n_actions, 'dueling': bool(cfg['dueling']),
+            'head_hidden': int(cfg.get('head_hidden', 0)), **body_spec(env.observation_space.shape, cfg, kind)}
+
+    torch.manual_seed(seed)
+    np_rng = np.random.default_rng(seed)
+    agent = DQN(spec, cfg)
+    capacity = int(min(cfg['buffer_size'], cfg['total_steps'] + cfg.get('max_episodes', 0) + 16))
+    if kind == 'pixels':
+        replay = FrameReplay(capacity + 64, frame_shape=env.observation_space.shape[1:],
+                             stack=env.observation_space.shape[0], seed=seed + 1)
+    else:
+        obs_dim = int(np.prod(env.observation_space.shape))
+        replay = ReplayBuffer(capacity, obs_dim, 1, obs_dtype=np.uint8 if kind == 'ram' else np.float32, seed=seed + 1)
+        print('[dqn] replay: %d x %d %s observations, %.1f MiB' % (
+            capacity, obs_dim, replay.obs.dtype, sum(getattr(replay, k).nbytes for k in replay.FIELDS) / 2 ** 20))
+    counters = {'step': 0, 'episode': 0, 'games': 0}
+    filled = 0  # transitions written since the replay was created or restored
+    obs, _ = env.reset(seed=seed)
+
+    if cfg.get('resume'):
+        tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
+        agent.load_tensors(tensors, cfg['resume'])
+        state = json.loads(open(ckpt.check_file(cfg['resume'], 'train_state.json', manifest)).read())
+        from safetensors.torch import load_file
+        st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
+        load_optimizer_state(agent.opt, 'opt', st, state['optim'])
+        agent.updates = state['updates']
+        counters = {k: state[k] for k in counters}
+        torch.set_rng_state(st['torch_rng'])
+        np_rng.bit_generator.state = tensor_json(st['numpy_rng'])
+        if 'replay.npz' in (manifest.get('files') or {}):
+            replay.load(ckpt.check_file(cfg['resume'], 'replay.npz', manifest))
+            filled = len(replay)
+        env.unwrapped.np_random.bit_generator.state = tensor_json(st['env_rng'])
+        obs, _ = env.reset()
+        print('[dqn] resumed %s at step %d (%d games, %d updates, replay %d)' % (
+            cfg['resume'], counters['step'], counters['games'], agent.updates, filled))
+    if kind == 'pixels':
+        replay.start_episode(obs)
+
+    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
+                       progress=cfg.get('progress', True), start_step=counters['step'])
+    latest = os.path.join(run_dir, 'checkpoints', 'latest')
+    save_replay = cfg.get('save_replay', False)
+    max_games = cfg.get('max_episodes') or 0
+    want_ckpt, last_eval = False, None
+    t_start, step0 = time.time(), counters['step']
+    eps = epsilon_at(cfg, counters['step'], counters['games'])
+    while counters['step'] < cfg['total_steps'] and not (max_games and counters['games'] >= max_games):
+        step = counters['step']
+        # Act: uniform until learning starts, then epsilon-greedy (no forward pass when exploring).
+        if step < cfg['learning_starts'] or np_rng.random() < eps:
+            action = int(np_rng.integers(n_actions))
+        else:
+            action = agent.greedy(obs)
+        next_obs, rew, terminated, truncated, info = env.step(action)
+        write = cfg['write_prob'] >= 1.0 or np_rng.random() < cfg['write_prob']
+        if kind == 'pixels':
+            replay.add(action, rew, next_obs, terminated, write=write)
+        elif write:
+            replay.add(obs, action, rew, next_obs, terminated)
+        filled += write
+        obs = next_obs
+        counters['step'] = step = step + 1
+
+        # Learn: `gradient_steps` updates every `train_every` env steps; copy the target every C steps.
+        if step > cfg['learning_starts'] and filled >= cfg['batch_size'] and step % cfg['train_every'] == 0:
+            for _ in range(cfg['gradient_steps']):
+                agent.update(replay.sample(cfg['batch_size']))
+            if agent.updates % cfg['log_every'] < cfg['gradient_steps']:
+                logger.scalars(step, epsilon=eps, **agent.losses())
+        if step % cfg['target_update_every'] == 0:
+            agent.sync_target()
+        if cfg['eval_every'] and step % cfg['eval_every'] == 0:
+            last_eval, rets = _evaluate(agent, cfg, eval_env, n_actions, step)
+            logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
+            if cfg.get('stop_return') is not None and last_eval['mean'] >= cfg['stop_return']:
+                print('[dqn] evaluation %.1f >= stop_return %s at step %d: stopping' % (
+                    last_eval['mean'], cfg['stop_return'], step))
+                break
+        if step % cfg['checkpoint_every'] == 0:
+            want_ckpt = True
+
+        if 'episode' in info:  # a whole game ended (with episodic life, not every lost life)
+            counters['games'] += 1
+            logger.episode(step, float(info['episode']['r']), int(info['episode']['l']), epsilon=round(eps, 4))
+            eps = epsilon_at(cfg, step, counters['games'])
+        if terminated or truncated:
+            counters['episode'] += 1
+            if want_ckpt and 'episode' in info:
+                save(latest, agent, cfg, prep, env, counters, np_rng, replay if save_replay else None, last_eval)
+                want_ckpt = False
+            obs, _ = env.reset()
+            if kind == 'pixels':
+                replay.start_episode(obs)
+        if cfg['eps_schedule'] == 'steps':
+            eps = epsilon_at(cfg, step, counters['games'])
+        logger.progress(step, agent.updates)
+
+    if last_eval is not None and last_eval['step'] == counters['step']:
+        final_eval = last_eval  # just evaluated (stop_return): same policy, same seeds
+    else:
+        final_eval, rets = _evaluate(agent, cfg, eval_env, n_actions, counters['step'])
+        logger.evaluation(counters['step'], final_eval['mean'], final_eval['std'], rets)
+    final = save(os.path.join(run_dir, 'final'), agent, cfg, prep, env, counters, np_rng,
+                 replay if save_replay else None, final_eval)
+    wall = time.time() - t_start
+    logger.close()
+    steps = counters['step'] - step0
+    human = atari.human_scores(cfg['env_id'])
+    print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s, %d updates), eval %.1f +- %.1f over %d episodes '
+          '(eps %.3f)%s -> %s' % (
+              cfg['algo'], cfg['env_id'], steps, wall, steps / max(wall, 1e-9), agent.updates, final_eval['mean'],
+              final_eval['std'], final_eval['episodes'], cfg['eval_epsilon'],
+              '; human: seed %.1f, Nature %.1f' % (human['seed_human'], human['nature_human']) if human else '',
+              final))
+    return final

@@ -1,0 +1,73 @@
+"""DQN-family definitions against their formulas on hand-made tensors; epsilon schedules at given steps."""
+import pytest
+import torch
+
+from policies.dqn import epsilon_at, td_target
+from policies.networks import build_network
+from policies.networks_discrete import dueling_combine
+
+
+def test_dqn_target_takes_max_of_target_net():
+    rew = torch.tensor([1.0, 0.5, -1.0])
+    done = torch.tensor([0.0, 1.0, 0.0])
+    q_next_target = torch.tensor([[1.0, 3.0, 2.0], [9.0, 9.0, 9.0], [-1.0, -2.0, -0.5]])
+    y = td_target(rew, done, 0.9, q_next_target)
+    assert torch.allclose(y, torch.tensor([1.0 + 0.9 * 3.0, 0.5, -1.0 + 0.9 * -0.5]))
+
+
+def test_double_target_argmax_online_value_target():
+    # seed eq. 3: y = r + gamma * Qhat(s', argmax_a' Q(s', a'))
+    rew = torch.tensor([0.0, 1.0])
+    done = torch.tensor([0.0, 0.0])
+    q_next_online = torch.tensor([[5.0, 1.0, 0.0], [0.0, 0.1, 0.2]])   # online argmax: 0, 2
+    q_next_target = torch.tensor([[2.0, 7.0, 3.0], [4.0, 8.0, -1.0]])  # target max would be 7, 8
+    y = td_target(rew, done, 0.5, q_next_target, q_next_online)
+    assert torch.allclose(y, torch.tensor([0.0 + 0.5 * 2.0, 1.0 + 0.5 * -1.0]))
+    assert not torch.allclose(y, td_target(rew, done, 0.5, q_next_target))
+
+
+def test_dueling_combine_formula():
+    v = torch.tensor([[1.0], [-2.0]])
+    a = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 6.0]])
+    q = dueling_combine(v, a)
+    assert torch.allclose(q, torch.tensor([[0.0, 1.0, 2.0], [-4.0, -4.0, 2.0]]))
+    assert torch.allclose(q.mean(1, keepdim=True), v)  # mean-subtracted advantages: mean Q = V
+
+
+def test_dueling_network_equals_streams():
+    torch.manual_seed(0)
+    net = build_network({'type': 'q_network', 'body': 'mlp', 'in_dim': 4, 'hidden': [8], 'n_actions': 3,
+                         'dueling': True, 'head_hidden': 0})
+    x = torch.randn(5, 4)
+    z = net.body(x)
+    v, adv = net.value(z), net.advantage(z)
+    assert torch.allclose(net(x), v + adv - adv.mean(1, keepdim=True))
+
+
+def test_nature_cnn_shapes_uint8_in():
+    net = build_network({'type': 'q_network', 'body': 'cnn', 'in_channels': 4, 'size': 84, 'channels': [32, 64, 64],
+                         'kernels': [8, 4, 3], 'strides': [4, 2, 1], 'n_actions': 6, 'dueling': False,
+                         'head_hidden': 512})
+    assert net.body.out_dim == 3136
+    assert net(torch.zeros(2, 4, 84, 84, dtype=torch.uint8)).shape == (2, 6)
+
+
+SEED = {'eps_schedule': 'episodes', 'eps_start': 0.6, 'eps_end': 0.1, 'eps_episodes': 500}
+STANDARD = {'eps_schedule': 'steps', 'eps_start': 1.0, 'eps_end': 0.01, 'eps_fraction': 0.1,
+            'total_steps': 10_000_000}
+
+
+@pytest.mark.parametrize('games, eps', [(0, 0.6), (100, 0.5), (250, 0.35), (500, 0.1), (2000, 0.1)])
+def test_seed_schedule_over_500_episodes(games, eps):
+    assert epsilon_at(SEED, step=123456, games=games) == pytest.approx(eps)
+
+
+@pytest.mark.parametrize('step, eps', [(0, 1.0), (500_000, 0.505), (999_999, 0.01 + 0.99 * 1e-6),
+                                       (1_000_000, 0.01), (9_000_000, 0.01)])
+def test_standard_schedule_over_10_percent_of_steps(step, eps):
+    assert epsilon_at(STANDARD, step=step, games=7) == pytest.approx(eps)
+
+
+def test_unknown_schedule_is_a_clear_error():
+    with pytest.raises(ValueError, match='eps_schedule'):
+        epsilon_at({'eps_schedule': 'exp'}, 0, 0)
