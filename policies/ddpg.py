@@ -187,20 +187,25 @@ class DDPG:
 
 
 def _rng_state_arrays(np_rng, env):
-    return {
+    out = {
         'torch_rng': torch.get_rng_state(),
         'numpy_rng': torch.frombuffer(bytearray(json.dumps(np_rng.bit_generator.state).encode()), dtype=torch.uint8),
-        'env_rng': torch.frombuffer(bytearray(json.dumps(env.unwrapped.np_random.bit_generator.state).encode()),
-                                    dtype=torch.uint8),
     }
+    if env is not None:  # None: online learning (trainer_node), the env lives in the sim bridge
+        out['env_rng'] = torch.frombuffer(bytearray(json.dumps(env.unwrapped.np_random.bit_generator.state).encode()),
+                                          dtype=torch.uint8)
+    return out
 
 
 def _bytes_json(t):
     return json.loads(bytes(t.numpy().tobytes()).decode())
 
 
-def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None):
-    """Checkpoint: serving weights + manifest; plus resume state (optimisers, RNGs, counters, replay)."""
+def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None, extra_files=None):
+    """Checkpoint: serving weights + manifest; plus resume state (optimisers, RNGs, counters, replay).
+
+    env may be None (online learning: no env RNG to keep); extra_files (name -> bytes | callable(path)) are
+    added to the checkpoint and hashed in the manifest like the other resume files."""
     opt_tensors, opt_meta = agent.optimizer_tensors()
     state_tensors = dict(opt_tensors)
     state_tensors.update(_rng_state_arrays(np_rng, env))
@@ -213,6 +218,7 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
     }
     if buffer is not None:
         extra['replay.npz'] = buffer.save
+    extra.update(extra_files or {})
     obs_dim = agent.actor.net[0].in_features
     act_dim = agent.actor.action_scale.numel()
     networks = {'actor': actor_spec(obs_dim, act_dim, cfg['hidden'], agent.low.tolist(), agent.high.tolist()),
