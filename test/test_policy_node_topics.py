@@ -1,0 +1,193 @@
+"""policy_node over real topics, without the bridge: the test's rclpy probe plays the robot.
+
+Real `policy_node` processes, real DDS on loopback, a real (briefly trained) Hopper checkpoint. Checks:
+actions by joint name (bytes equal to the in-process actor, i.e. across processes), every bad-input class,
+watchdog timing, lifecycle services, refused hot reloads, ONNX backend tolerance, zero effort on SIGTERM.
+"""
+import os
+import shutil
+import signal
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from lifecycle_msgs.msg import Transition
+
+from policy_node_harness import SEC, Probe, Proc, train_checkpoint
+
+torch.set_num_threads(1)
+WATCHDOG, PERIOD = 1.0, 0.05
+
+
+@pytest.fixture(scope='module')
+def ckpt(tmp_path_factory):
+    return train_checkpoint('Hopper-v5', str(tmp_path_factory.mktemp('hopper') / 'run'))
+
+
+@pytest.fixture(scope='module')
+def reference(ckpt):
+    """What the node must publish, computed in this process from the same checkpoint."""
+    from policies.actor import load_actor
+    from sim_bridge.spec import ActionMap
+    actor = load_actor(ckpt)
+    amap = ActionMap(actor.manifest['action_spec'])
+    env = gym.make('Hopper-v5')
+    obs, _ = env.reset(seed=11)
+    u = env.unwrapped
+    names = ['rootx', 'rootz', 'rooty', 'thigh_joint', 'leg_joint', 'foot_joint']
+    pos, vel = u.data.qpos.copy(), u.data.qvel.copy()
+    effort = np.clip(amap.ctrl_to_effort(actor.act(obs)), amap.effort_lo, amap.effort_hi)
+    return {'actor': actor, 'names': names, 'pos': pos, 'vel': vel, 'effort': effort}
+
+
+@pytest.fixture(scope='module')
+def served(ckpt, tmp_path_factory):
+    logs = str(tmp_path_factory.mktemp('logs'))
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': WATCHDOG, 'watchdog_period': PERIOD,
+                                'diagnostics_period': 0.25, 'log_throttle': 0.2}, logs)
+    probe = Probe()
+    probe.wait_for_node()
+    assert probe.spin_until(lambda: probe.state() == 'active', 20)
+    yield proc, probe
+    probe.close()
+    proc.stop(signal.SIGKILL)
+
+
+def test_actions_by_name_equal_in_process_bytes(served, reference):
+    proc, probe = served
+    r = reference
+    first = probe.send_state(1 * SEC, r['names'], r['pos'], r['vel'])
+    assert first is not None and first.tobytes() == r['effort'].tobytes()
+    # shuffled names with an extra joint: identical bytes
+    p = [4, 0, 5, 2, 1, 3]
+    cmd = probe.send_state(2 * SEC, [r['names'][i] for i in p] + ['pan'], np.append(r['pos'][p], 0.3),
+                           np.append(r['vel'][p], 0.0))
+    assert cmd.tobytes() == r['effort'].tobytes()
+    # a republished stamp is not answered twice
+    assert probe.send_state(2 * SEC, r['names'], r['pos'], r['vel'], timeout=0.5) is None
+
+
+def test_every_bad_input_is_safe_logged_counted(served, reference):
+    proc, probe = served
+    r = reference
+    names, pos, vel = r['names'], r['pos'], r['vel']
+    nan, inf = pos.copy(), vel.copy()
+    nan[3], inf[1] = np.nan, -np.inf
+    cases = [
+        ('missing_joint', names[:-1], pos[:-1], vel[:-1]),
+        ('duplicate_name', names + ['rootz'], np.append(pos, 1.0), np.append(vel, 0.0)),
+        ('length_mismatch', names, pos[:4], vel),
+        ('non_finite', names, nan, vel),
+        ('non_finite', names, pos, inf),
+    ]
+    stamp = 10 * SEC
+    for reason, n, p, v in cases:
+        time.sleep(0.25)  # past the log throttle, so every reason gets its own line
+        cmd = probe.send_state(stamp, n, p, v)
+        assert cmd is not None and not cmd.any(), reason
+        stamp += SEC
+    cmd = probe.send_state(3 * SEC, names, pos, vel)  # older than the last answered stamp
+    assert cmd is not None and not cmd.any()
+    assert proc.alive()
+    good = probe.send_state(stamp, names, pos, vel)
+    assert good.tobytes() == r['effort'].tobytes()  # serves correctly once good data returns
+    log = proc.text()
+    for reason in ('missing_joint', 'duplicate_name', 'length_mismatch', 'non_finite', 'out_of_order'):
+        assert 'rejected state [%s]' % reason in log, log
+    assert probe.spin_until(lambda: probe.diag.get('rejected_non_finite') == '2'
+                            and probe.diag.get('rejected_out_of_order') == '1', 3), probe.diag
+    assert probe.diag['rejected_missing_joint'] == '1' and probe.diag['checkpoint'].startswith('final@')
+    assert float(probe.diag['latency_p99_us']) > 0
+
+
+def test_watchdog_zero_effort_within_timeout_plus_one_period(served, reference):
+    proc, probe = served
+    r = reference
+    probe.send_state(100 * SEC, r['names'], r['pos'], r['vel'])
+    t_last = time.monotonic()
+    k = len(probe.commands)
+    assert probe.spin_until(lambda: len(probe.commands) > k, 3)
+    t_zero, cmd = probe.commands[k]
+    assert not cmd.any()
+    delay = t_zero - t_last
+    # timeout + one check period, plus a little for loopback delivery on a busy 2-core machine
+    assert WATCHDOG <= delay + 0.01 and delay <= WATCHDOG + PERIOD + 0.1, delay
+    probe.spin_for(1.0)
+    assert len(probe.commands) == k + 1  # once, then quiet until data returns
+    cmd = probe.send_state(101 * SEC, r['names'], r['pos'], r['vel'])
+    assert cmd.tobytes() == r['effort'].tobytes()
+
+
+def test_lifecycle_transitions_via_standard_services(served, reference):
+    proc, probe = served
+    r = reference
+    assert probe.state() == 'active'
+    k = len(probe.commands)
+    assert probe.transition(Transition.TRANSITION_DEACTIVATE)
+    assert probe.spin_until(lambda: len(probe.commands) > k, 3) and not probe.commands[k][1].any()
+    assert probe.state() == 'inactive'
+    assert probe.send_state(200 * SEC, r['names'], r['pos'], r['vel'], timeout=0.5) is None  # not serving
+    assert probe.transition(Transition.TRANSITION_CLEANUP) and probe.state() == 'unconfigured'
+    assert probe.transition(Transition.TRANSITION_CONFIGURE) and probe.state() == 'inactive'
+    assert probe.transition(Transition.TRANSITION_ACTIVATE) and probe.state() == 'active'
+    cmd = probe.send_state(1 * SEC, r['names'], r['pos'], r['vel'])  # a restarted sim may start at t=0 again
+    assert cmd.tobytes() == r['effort'].tobytes()
+
+
+def test_bad_reload_refused_old_actor_keeps_serving(served, reference, ckpt, tmp_path):
+    proc, probe = served
+    r = reference
+    res = probe.set_param('checkpoint', str(tmp_path / 'does-not-exist'))
+    assert not res.successful and 'does not exist' in res.reason
+    corrupt = str(tmp_path / 'corrupt')
+    shutil.copytree(ckpt, corrupt)
+    with open(os.path.join(corrupt, 'weights.safetensors'), 'r+b') as f:
+        f.truncate(1000)
+    res = probe.set_param('checkpoint', corrupt)  # manifest is fine: accepted, weights fail in background
+    assert res.successful
+    assert probe.spin_until(lambda: probe.diag.get('last_reload', '').startswith('refused'), 10), probe.diag
+    assert 'corrupt or truncated' in probe.diag['last_reload']
+    assert 'hot reload (parameter) refused' in proc.text()
+    assert probe.diag['checkpoint'].startswith('final@')
+    cmd = probe.send_state(300 * SEC, r['names'], r['pos'], r['vel'])
+    assert cmd.tobytes() == r['effort'].tobytes()
+
+
+def test_same_bytes_in_other_processes_and_onnx_within_tolerance(served, reference, ckpt, tmp_path):
+    from policies.export import export_onnx
+    export_onnx(ckpt, os.path.join(ckpt, 'actor.onnx'))
+    r = reference
+    twin = Proc('policy_node', {'checkpoint': ckpt}, str(tmp_path), name='twin', ros_args=['-r', '__ns:=/twin'])
+    onnx = Proc('policy_node', {'checkpoint': ckpt, 'backend': 'onnx'}, str(tmp_path), name='onnx',
+                ros_args=['-r', '__ns:=/onnx'])
+    try:
+        for ns, proc in (('/twin/', twin), ('/onnx/', onnx)):
+            probe = Probe('probe_' + ns.strip('/'), node=ns + 'policy_node', ns=ns)
+            try:
+                probe.wait_for_node()
+                assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+                cmd = probe.send_state(1 * SEC, r['names'], r['pos'], r['vel'])
+                assert cmd is not None, proc.text()
+                if ns == '/twin/':
+                    assert cmd.tobytes() == r['effort'].tobytes()
+                else:  # float32 rounding in another runtime: within 1e-6 of the action, times the gear
+                    gear = np.asarray(r['actor'].manifest['action_spec']['gear'])
+                    np.testing.assert_allclose(cmd, r['effort'], rtol=0, atol=1e-6 * gear.max())
+            finally:
+                probe.close()
+    finally:
+        twin.stop(signal.SIGKILL)
+        onnx.stop(signal.SIGKILL)
+
+
+def test_sigterm_publishes_zero_effort_and_exits_cleanly(served, reference):
+    proc, probe = served
+    r = reference
+    assert probe.send_state(400 * SEC, r['names'], r['pos'], r['vel']).any()
+    k = len(probe.commands)
+    proc.p.send_signal(signal.SIGTERM)
+    assert probe.spin_until(lambda: len(probe.commands) > k, 5)
+    assert not probe.commands[-1][1].any()
+    assert proc.p.wait(10) == 0
