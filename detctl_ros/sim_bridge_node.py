@@ -1,0 +1,504 @@
+"""sim_bridge: MuJoCo physics on ROS 2 topics, speaking what a ros2_control robot speaks.
+
+    sim_bridge --ros-args -p env:=Hopper-v5 -p seed:=0 -p mode:=lockstep
+    sim_bridge --ros-args -p model:=/path/robot.xml -p mode:=realtime -r __ns:=/env0
+
+Topics (relative, so a namespace moves them; contract in docs/topics.md): joint_states, odom (floating
+base only), effort_controller/commands (subscribed), transitions, episodes, env_spec, /clock, /diagnostics.
+Services: reset, pause, resume (std_srvs/Trigger).
+
+Lockstep protocol: every published state stamp waits for exactly one command. The answer to a normal state
+is applied for one step; the answer to a terminal state (or to the state current when reset was called) is
+consumed without stepping, then the next episode's reset state is published. While waiting, the current
+state is republished with the same stamp so late joiners get going.
+"""
+import array
+import json
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from detctl_ros import transition_msg
+from sim_bridge import spec as S
+from sim_bridge.bridge import Bridge, Sim, Throttle
+
+# ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = STATE_QOS
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _arr(values):
+    """numpy float64 -> array('d') without a per-element Python loop (the message setter's fast path)."""
+    return array.array('d', np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+class SimBridgeNode(Node):
+
+    def __init__(self):
+        super().__init__('sim_bridge')
+        ro = dict(read_only=True)
+        self.declare_parameter('env', '', ParameterDescriptor(
+            description='Gymnasium MuJoCo env id (e.g. Hopper-v5); exclusive with model', **ro))
+        self.declare_parameter('model', '', ParameterDescriptor(
+            description='path of a plain MJCF model (no reward); exclusive with env', **ro))
+        self.declare_parameter('env_kwargs', '{}', ParameterDescriptor(
+            description='JSON object of keyword arguments for gym.make', **ro))
+        self.declare_parameter('seed', 0, ParameterDescriptor(
+            description='episode k is reset with seed (k=0) or SeedSequence(seed, k)', **ro))
+        self.declare_parameter('mode', 'lockstep', ParameterDescriptor(
+            description="'lockstep' (step on each command) or 'realtime' (step on the wall clock)", **ro))
+        self.declare_parameter('control_period', 0.0, ParameterDescriptor(
+            description='seconds per control step; 0 = the env dt. Gymnasium envs always simulate dt per '
+                        'step (realtime paces to control_period); MJCF models simulate control_period', **ro))
+        self.declare_parameter('command_timeout', 0.5, ParameterDescriptor(
+            description='realtime: seconds without a command before zero effort is applied',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
+        self.declare_parameter('lockstep_timeout', 1.0, ParameterDescriptor(
+            description='lockstep: seconds without a command before a warning (and on_lockstep_timeout)',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
+        self.declare_parameter('on_lockstep_timeout', 'wait', ParameterDescriptor(
+            description="lockstep timeout: 'wait' (keep waiting) or 'truncate' (end the episode, reset)"))
+        self.declare_parameter('republish_period', 0.1, ParameterDescriptor(
+            description='lockstep: republish the waiting state (same stamp) this often, seconds', **ro))
+        self.declare_parameter('auto_reset', True, ParameterDescriptor(
+            description='start the next episode when one ends (else wait for the reset service)', **ro))
+        self.declare_parameter('max_episode_steps', 0, ParameterDescriptor(
+            description='episode step limit (truncation); 0 = the env default (none for MJCF models)', **ro))
+        self.declare_parameter('max_effort_factor', 10.0, ParameterDescriptor(
+            description='commands beyond this x the effort limit are refused as absurd (smaller ones clamp)',
+            **ro))
+        self.declare_parameter('start_paused', False, ParameterDescriptor(
+            description='start paused: no state until the resume service is called', **ro))
+        self.declare_parameter('publish_clock', True, ParameterDescriptor(
+            description='publish sim time on clock_topic', **ro))
+        self.declare_parameter('clock_topic', '/clock', ParameterDescriptor(
+            description="clock topic; use a relative name ('clock') for several bridges in namespaces", **ro))
+        self.declare_parameter('odom_frame', 'odom', ParameterDescriptor(description='odom header.frame_id', **ro))
+        self.declare_parameter('base_frame', 'base_link', ParameterDescriptor(
+            description='odom child_frame_id (the twist is expressed in it, REP 105)', **ro))
+        self.declare_parameter('transitions_depth', 1000, ParameterDescriptor(
+            description='keep-last depth of the transitions publisher (slow trainers lose nothing)', **ro))
+        self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
+            description='seconds between /diagnostics messages', **ro))
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+
+        self.mode = p('mode')
+        if self.mode not in ('lockstep', 'realtime'):
+            raise S.SpecError(f"mode must be 'lockstep' or 'realtime', not {self.mode!r}")
+        try:
+            env_kwargs = json.loads(p('env_kwargs') or '{}')
+        except json.JSONDecodeError as e:
+            raise S.SpecError(f'env_kwargs is not JSON: {e}') from e
+        if not isinstance(env_kwargs, dict):
+            raise S.SpecError('env_kwargs must be a JSON object')
+        self.sim = Sim(env_id=p('env'), model_path=p('model'), env_kwargs=env_kwargs,
+                       control_period=p('control_period'), max_episode_steps=p('max_episode_steps'))
+        # declared now: its default (the actuated joints in actuator order) comes from the model
+        self.declare_parameter('joints', list(self.sim.action_map.joints), ParameterDescriptor(
+            description='command order of effort_controller/commands (a permutation of the actuated joints)',
+            **ro))
+        self.bridge = Bridge(self.sim, seed=p('seed'), command_joints=p('joints'),
+                             max_effort_factor=p('max_effort_factor'))
+        self.period = p('control_period') or self.sim.dt
+        self.command_timeout = p('command_timeout')
+        self.lockstep_timeout = p('lockstep_timeout')
+        self.on_lockstep_timeout = p('on_lockstep_timeout')
+        self.republish_period = p('republish_period')
+        self.auto_reset = p('auto_reset')
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.throttle = Throttle(1.0)
+        c = self.bridge.counters
+        c.update(terminal_answers=0, discarded_answers=0)
+
+        # publishers / subscriptions / services
+        self.pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self.pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS) if self.sim.has_base else None
+        self.pub_clock = self.create_publisher(Clock, p('clock_topic'), STATE_QOS) if p('publish_clock') else None
+        self.pub_transitions = self.create_publisher(
+            Float64MultiArray, 'transitions',
+            QoSProfile(depth=p('transitions_depth'), reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_episodes = self.create_publisher(String, 'episodes', QoSProfile(depth=100))
+        self.pub_spec = self.create_publisher(String, 'env_spec', LATCHED_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
+        self.sub_cmd = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
+                                                self.on_command, COMMAND_QOS)
+        self.create_service(Trigger, 'reset', self.on_reset)
+        self.create_service(Trigger, 'pause', self.on_pause)
+        self.create_service(Trigger, 'resume', self.on_resume)
+
+        # messages built once; the hot path only fills numbers in
+        self.msg_joints = JointState()
+        self.msg_joints.name = list(self.sim.joint_names)
+        self.msg_odom = Odometry()
+        self.msg_odom.header.frame_id = p('odom_frame')
+        self.msg_odom.child_frame_id = p('base_frame')
+        self.msg_clock = Clock()
+        obs_dim = int(self.sim.observation_spec['dim'])
+        self.msg_transition = transition_msg.make_transition_msg(obs_dim, self.sim.nu)
+
+        # stepping state
+        self.started = False      # first state published
+        self.paused = bool(p('start_paused'))
+        self.awaiting = False     # lockstep: the current stamp has not been answered yet
+        self.ending = None        # lockstep: the next answer ends the episode (reason) instead of stepping
+        self.held = None          # lockstep: answer kept while paused; realtime: latest command (ZOH)
+        self.held_wall = -1e18
+        self.published_wall = 0.0  # wall time of the current stamp's first publish
+        self.last_publish_wall = 0.0
+        self.timeout_warned = False
+        self.cmd_since_tick = 0
+        self.last_tick = None
+        self.rt_window = [time.monotonic(), 0]  # (wall start, steps) for the real-time factor
+        self.rtf = float('nan')
+        self.late_s = []  # realtime: lateness of each tick (s), for the period report
+
+        self._publish_spec(env_kwargs)
+        if self.mode == 'lockstep':
+            self.create_timer(self.republish_period, self.on_republish_tick)
+        else:
+            self.create_timer(self.period, self.on_realtime_tick)
+        self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
+        self.get_logger().info(
+            f'{self.sim.name}: {self.mode}, dt={self.sim.dt:g}s, period={self.period:g}s, '
+            f'joints={self.sim.joint_names}, commands={self.bridge.command_joints}, seed={self.bridge.seed}'
+            + (', paused' if self.paused else ''))
+        if not self.paused:
+            self.start()
+
+    # ------------------------------------------------------------------------------------ params
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name == 'on_lockstep_timeout' and prm.value not in ('wait', 'truncate'):
+                return SetParametersResult(successful=False, reason="on_lockstep_timeout: 'wait' or 'truncate'")
+        for prm in params:
+            if prm.name in ('command_timeout', 'lockstep_timeout', 'on_lockstep_timeout'):
+                setattr(self, prm.name, prm.value)
+        return SetParametersResult(successful=True)
+
+    # ------------------------------------------------------------------------------------ publishing
+    def _publish_spec(self, env_kwargs):
+        doc = {'env': self.sim.name if self.sim.env is not None else '', 'model': '' if self.sim.env else
+               self.sim.name, 'env_kwargs': env_kwargs, 'seed': self.bridge.seed, 'mode': self.mode,
+               'dt': self.sim.dt, 'control_period': self.period,
+               'max_episode_steps': self.sim.max_episode_steps, 'joint_states': self.sim.joint_names,
+               'command_joints': self.bridge.command_joints, 'transition_fields': list(transition_msg.FIELDS),
+               'observation_labels': S.observation_labels(self.sim.observation_spec), **self.sim.spec}
+        self.pub_spec.publish(String(data=json.dumps(doc)))
+
+    def publish_state(self, republish=False):
+        sec, nsec = self.bridge.stamp
+        pos, vel, eff = self.sim.read_joints()
+        if self.pub_odom is not None:
+            base = self.sim.read_base()
+            o = self.msg_odom
+            o.header.stamp.sec, o.header.stamp.nanosec = sec, nsec
+            pp, q = o.pose.pose.position, o.pose.pose.orientation
+            pp.x, pp.y, pp.z = (float(v) for v in base['position'])
+            q.w, q.x, q.y, q.z = (float(v) for v in base['orientation'])
+            tl, ta = o.twist.twist.linear, o.twist.twist.angular
+            tl.x, tl.y, tl.z = (float(v) for v in base['linear'])
+            ta.x, ta.y, ta.z = (float(v) for v in base['angular'])
+            self.pub_odom.publish(o)
+        m = self.msg_joints
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.position, m.velocity, m.effort = _arr(pos), _arr(vel), _arr(eff)
+        self.pub_joints.publish(m)
+        now = time.monotonic()
+        self.last_publish_wall = now
+        if republish:
+            self.bridge.counters['republished'] += 1
+            return
+        self.published_wall = now
+        self.timeout_warned = False
+        if self.pub_clock is not None:
+            self.msg_clock.clock.sec, self.msg_clock.clock.nanosec = sec, nsec
+            self.pub_clock.publish(self.msg_clock)
+
+    def publish_transition(self, tr):
+        transition_msg.pack_into(self.msg_transition, tr['obs'], tr['action'], tr['reward'], tr['next_obs'],
+                                 tr['terminated'], tr['truncated'], tr['episode'], tr['step'], tr['index'],
+                                 tr['stamp_ns'])
+        self.pub_transitions.publish(self.msg_transition)
+
+    def publish_episode(self, reason, terminated=False, truncated=False):
+        summary = self.bridge.episode_summary(reason, terminated, truncated)
+        self.pub_episodes.publish(String(data=json.dumps(summary)))
+        self.get_logger().info(
+            f"episode {summary['episode']} ended ({reason}): return {summary['return']:.3f}, "
+            f"length {summary['length']}")
+
+    # ------------------------------------------------------------------------------------ episodes
+    def start(self):
+        self.bridge.start_episode()
+        self.started = True
+        self.publish_state()
+        self.awaiting = True
+
+    def next_episode(self):
+        self.ending = None
+        self.held = None
+        if self.bridge.done and not self.auto_reset and not self.pending_reset:
+            self.awaiting = False  # terminal state answered; wait for the reset service
+            return
+        self.pending_reset = False
+        self.bridge.start_episode()
+        self.publish_state()
+        self.awaiting = True
+
+    pending_reset = False
+
+    def apply(self, ctrl):
+        """Lockstep: the answer to the current stamp. Steps once, or ends the episode if that is due."""
+        self.awaiting = False
+        if self.ending is not None:
+            self.bridge.counters['terminal_answers' if self.ending == 'env' else 'discarded_answers'] += 1
+            self.next_episode()
+            return
+        self.step_and_publish(ctrl)
+
+    def step_and_publish(self, ctrl):
+        tr = self.bridge.step(ctrl)
+        if self.mode == 'lockstep':
+            # anything that arrived while stepping was sent before the new state existed: a burst
+            for m in self._drain():
+                self.bridge.counters['commands_received'] += 1
+                self.reject('burst', m.data)
+        self.publish_state()
+        self.publish_transition(tr)
+        if tr['terminated'] or tr['truncated']:
+            self.publish_episode('env', tr['terminated'], tr['truncated'])
+            if self.mode == 'lockstep':
+                self.ending = 'env'  # the terminal stamp is answered too; then the reset state follows
+                self.awaiting = True
+            elif self.auto_reset:
+                self.bridge.start_episode()
+                self.publish_state()
+        elif self.mode == 'lockstep':
+            self.awaiting = True
+
+    # ------------------------------------------------------------------------------------ commands
+    def reject(self, reason, data):
+        self.bridge.counters[reason] += 1
+        if self.throttle.ready(reason):
+            more = self.throttle.take_suppressed(reason)
+            self.get_logger().warn(
+                f'refused: {self.bridge.describe_reject(reason, data)} '
+                f'[{self.bridge.counters[reason]} so far{f", {more} not logged" if more else ""}]')
+
+    def _drain(self):
+        """Commands already queued behind the one being handled. In lockstep they were sent for the same
+        state (a burst), so they must be taken now, before the next state goes out, or they would be
+        applied to a step they were not meant for."""
+        out = []
+        with self.sub_cmd.handle:
+            while True:
+                got = self.sub_cmd.handle.take_message(self.sub_cmd.msg_type, self.sub_cmd.raw)
+                if got is None:
+                    return out
+                out.append(got[0])
+
+    def on_command(self, msg):
+        msgs = [msg] + self._drain() if self.mode == 'lockstep' else [msg]
+        c = self.bridge.counters
+        applied = False
+        for m in msgs:
+            c['commands_received'] += 1
+            data = m.data
+            if applied:
+                self.reject('burst', data)  # sent for the state just answered, not for the new one
+                continue
+            if not self.started:
+                self.reject('before_first_state', data)
+                continue
+            if self.mode == 'realtime':
+                ctrl, reason = self.bridge.check_command(data)
+                if reason:
+                    self.reject(reason, data)
+                    continue
+                self.cmd_since_tick += 1
+                if self.cmd_since_tick > 1:
+                    self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
+                self.held, self.held_wall = ctrl, time.monotonic()
+                continue
+            if not self.awaiting:
+                if self.paused and self.held is not None:
+                    self.reject('while_paused_extra', data)
+                else:
+                    self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', data)
+                continue
+            ctrl, reason = self.bridge.check_command(data)
+            if reason:
+                self.reject(reason, data)  # keep waiting for a good answer to this state
+                continue
+            if self.paused:
+                self.held, self.awaiting = ctrl, False  # applied on resume
+                continue
+            self.apply(ctrl)
+            applied = True
+
+    # ------------------------------------------------------------------------------------ timers
+    def on_republish_tick(self):
+        if not self.started or self.paused:
+            return
+        now = time.monotonic()
+        if self.awaiting and now - self.last_publish_wall >= 0.5 * self.republish_period:
+            self.publish_state(republish=True)
+        if not self.awaiting or now - self.published_wall < self.lockstep_timeout or self.timeout_warned:
+            return
+        self.timeout_warned = True
+        c = self.bridge.counters
+        c['lockstep_timeouts'] += 1
+        if self.ending is not None:
+            # nobody answered the terminal/reset-pending state: go on without that answer
+            self.awaiting = False
+            self.next_episode()
+            return
+        if self.throttle.ready('lockstep_timeout'):
+            self.get_logger().warn(
+                f'lockstep: no command for {self.lockstep_timeout:g}s at episode {self.bridge.episode} step '
+                f'{self.bridge.step_in_episode}; {"truncating" if self.on_lockstep_timeout == "truncate" else "still waiting"} '
+                f'(republishing the state every {self.republish_period:g}s) [{c["lockstep_timeouts"]} so far]')
+        if self.on_lockstep_timeout == 'truncate' and self.bridge.step_in_episode > 0:
+            self.publish_episode('lockstep_timeout', truncated=True)
+            self.awaiting = False
+            self.pending_reset = True
+            self.next_episode()
+
+    def on_realtime_tick(self):
+        now = time.monotonic()
+        if not self.started or self.paused or (self.bridge.done and not self.auto_reset):
+            self.last_tick = None
+            return
+        c = self.bridge.counters
+        if self.last_tick is not None:
+            late = now - self.last_tick - self.period
+            self.late_s.append(late)
+            if late > 0.5 * self.period:
+                c['period_overruns'] += 1
+                if self.throttle.ready('overrun'):
+                    self.get_logger().warn(f'realtime: tick {late * 1e3:.1f} ms late (period '
+                                           f'{self.period * 1e3:.1f} ms) [{c["period_overruns"]} overruns]')
+        self.last_tick = now
+        self.cmd_since_tick = 0
+        ctrl = self.held
+        if ctrl is None or now - self.held_wall > self.command_timeout:
+            if ctrl is not None:
+                c['command_timeouts'] += 1
+                if self.throttle.ready('command_timeout'):
+                    self.get_logger().warn(f'realtime: no command for {self.command_timeout:g}s: applying '
+                                           f'zero effort [{c["command_timeouts"]} timed-out ticks]')
+            ctrl = self.bridge.zero_ctrl
+        self.step_and_publish(ctrl)
+        self.rt_window[1] += 1
+
+    def publish_diagnostics(self):
+        now = time.monotonic()
+        t0, n = self.rt_window
+        if self.mode == 'realtime' and now > t0 and n:
+            self.rtf = n * self.sim.dt / (now - t0)
+        self.rt_window = [now, 0]
+        late = np.array(self.late_s[-1000:]) if self.late_s else np.zeros(1)
+        self.late_s = self.late_s[-1000:]
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{self.get_fully_qualified_name()}',
+                              hardware_id=self.sim.name, message=f'{self.mode} episode {self.bridge.episode}')
+        if self.paused:
+            st.message += ' (paused)'
+        vals = dict(self.bridge.counters)
+        vals.update(episode=self.bridge.episode, step=self.bridge.step_in_episode, index=self.bridge.index,
+                    paused=int(self.paused), realtime_factor=self.rtf,
+                    tick_late_p50_ms=float(np.percentile(late, 50) * 1e3),
+                    tick_late_max_ms=float(late.max() * 1e3))
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
+        if any(self.bridge.counters[r] for r in ('wrong_length', 'non_finite', 'absurd_magnitude', 'empty')):
+            st.level = DiagnosticStatus.WARN
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = self.bridge.stamp
+        self.pub_diag.publish(msg)
+        if self.mode == 'realtime' and n:
+            self.get_logger().info(f'realtime factor {self.rtf:.3f}, overruns {self.bridge.counters["period_overruns"]}',
+                                   throttle_duration_sec=10.0)
+
+    # ------------------------------------------------------------------------------------ services
+    def on_reset(self, request, response):
+        b = self.bridge
+        if not self.started:
+            self.paused = False
+            self.start()
+        else:
+            if b.step_in_episode > 0 and not b.done:
+                b.counters['resets_during_episode'] += 1
+                self.get_logger().warn(f'reset during episode {b.episode} at step {b.step_in_episode}: '
+                                       'ending it as truncated')
+                self.publish_episode('reset_service', truncated=True)
+            self.held = None
+            if self.mode == 'lockstep' and self.awaiting and not self.paused:
+                # the current stamp's answer is still due: take it, then reset (one command per stamp)
+                self.ending, self.pending_reset = 'reset', True
+            else:
+                self.awaiting = False
+                self.pending_reset = True
+                self.next_episode()
+        response.success = True
+        nxt = b.episode + (1 if self.pending_reset else 0)
+        response.message = (f'episode {nxt} (seed {b.current_seed if not self.pending_reset else "on next answer"})'
+                            if self.pending_reset else f'episode {b.episode} seed {b.current_seed}')
+        return response
+
+    def on_pause(self, request, response):
+        self.paused = True
+        response.success, response.message = True, f'paused at episode {self.bridge.episode} step {self.bridge.step_in_episode}'
+        return response
+
+    def on_resume(self, request, response):
+        was = self.paused
+        self.paused = False
+        if not self.started:
+            self.start()
+        elif self.mode == 'lockstep' and self.held is not None:
+            ctrl, self.held = self.held, None
+            self.apply(ctrl)
+        elif self.mode == 'lockstep' and self.awaiting:
+            self.publish_state(republish=True)
+        response.success = True
+        response.message = ('resumed' if was else 'was not paused') + f' at episode {self.bridge.episode}'
+        return response
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = SimBridgeNode()
+    except S.SpecError as e:
+        # clear error at start, non-zero exit (bad model file, unknown env, bad parameters)
+        print(f'sim_bridge: error: {e}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
