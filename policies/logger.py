@@ -69,7 +69,7 @@ class RunLogger:
         self.total_steps = total_steps
         # A live bar on a terminal; in logs (CI, background runs) a plain line every 30 s instead.
         self.tty = progress and sys.stderr.isatty()
-        self.line_every = 30.0 if progress else None
+        self.line_every = 30.0
         self._last_line = time.time()
         if self.tty:
             from tqdm import tqdm
