@@ -1,0 +1,69 @@
+"""Real learning within CI time, fixed seeds: TD3 (through the CLI, as a user runs it) and DDPG on
+InvertedPendulum-v5, then `detctl eval` confirms, and a corrupted checkpoint is refused clearly."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from policies import ddpg
+from policies.config import load_config
+
+BIN = os.path.dirname(sys.executable)
+
+
+def _detctl(*args, timeout=900):
+    return subprocess.run([os.path.join(BIN, 'detctl'), *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope='module')
+def td3_run(tmp_path_factory):
+    run = str(tmp_path_factory.mktemp('td3') / 'run')
+    r = _detctl('train', '--algo', 'td3', '--env', 'InvertedPendulum-v5', '--run-dir', run, '--no-progress',
+                '--set', 'save_replay=false', '--set', 'tensorboard=false')
+    assert r.returncode == 0, r.stderr[-3000:]
+    return run
+
+
+def test_td3_solves_inverted_pendulum_from_the_cli(td3_run):
+    m = json.load(open(os.path.join(td3_run, 'final', 'manifest.json')))
+    assert m['algo'] == 'td3' and m['config']['twin_critics'] and m['config']['target_smoothing']
+    assert m['eval']['mean'] >= 950, m['eval']
+    r = _detctl('eval', os.path.join(td3_run, 'final'), '--episodes', '5', '--seed', '7', '--json')
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out['mean'] >= 950, out
+    for f in ('config.yaml', 'episodes.csv', 'losses.csv', 'evals.csv'):
+        assert os.path.getsize(os.path.join(td3_run, f)) > 0, f
+
+
+def test_eval_refuses_a_corrupted_checkpoint_clearly(td3_run, tmp_path):
+    import shutil
+    bad = str(tmp_path / 'bad')
+    shutil.copytree(os.path.join(td3_run, 'final'), bad)
+    with open(os.path.join(bad, 'weights.safetensors'), 'r+b') as f:
+        f.seek(200)
+        f.write(b'\x00garbage\x00')
+    r = _detctl('eval', bad, '--episodes', '1')
+    assert r.returncode == 2
+    assert 'weights.safetensors is corrupt or truncated' in r.stderr and 'Traceback' not in r.stderr
+
+
+def test_plot_overlays_runs(td3_run, tmp_path):
+    out = str(tmp_path / 'curves.png')
+    r = _detctl('plot', td3_run, td3_run, '--out', out)
+    assert r.returncode == 0, r.stderr
+    assert open(out, 'rb').read(8) == b'\x89PNG\r\n\x1a\n'
+
+
+def test_ddpg_seed_style_solves_inverted_pendulum(tmp_path):
+    cfg = load_config('ddpg', 'InvertedPendulum-v5', sets=[
+        'hidden=[64,64]', 'learning_starts=1000', 'actor_lr=1e-3', 'critic_lr=1e-3', 'batch_size=128',
+        'noise_anneal_steps=10000', 'eval_every=2500', 'eval_episodes=5', 'save_replay=false',
+        'tensorboard=false', 'total_steps=12500'])
+    cfg.update(run_dir=str(tmp_path / 'ddpg'), resume=None, progress=False, command='test')
+    final = ddpg.train(cfg)
+    m = json.load(open(os.path.join(final, 'manifest.json')))
+    assert m['config']['target_sync'] == 'hard' and not m['config']['twin_critics']
+    assert m['eval']['mean'] >= 950, m['eval']
