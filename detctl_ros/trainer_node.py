@@ -1,0 +1,275 @@
+"""trainer_node: learn DDPG/TD3 online from the transition streams of one or more sim bridges.
+
+    trainer_node --ros-args -p env:=InvertedPendulum-v5 -p sources:="['/env0', '/env1']" -p run_dir:=runs/online
+
+Subscribes `<source>/transitions` for every namespace in `sources` and fills one replay buffer; learns in
+a thread of its own so the subscriptions never wait for an update; every `checkpoint_every` updates writes
+an actor checkpoint (`run_dir`/checkpoints/actor-<updates>, the offline format) and announces its path on
+`~/new_policy` (std_msgs/String, latched), which a policy_node in explore mode follows
+(`-p follow_topic:=/trainer/new_policy`). The learner state (networks, optimisers, counters, replay) is
+persisted to `run_dir`/learner every `persist_period` seconds and on SIGINT/SIGTERM; a restart with the
+same parameters resumes from it. /diagnostics: per-source rates and counts, replay size, updates/s,
+recent returns, losses, rejections. All learning logic is in policies/online.py (no ROS there).
+"""
+import collections
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Float64MultiArray, String
+
+from detctl_ros import transition_msg
+from detctl_ros.policy_logic import RateMeter, RejectCounters
+
+# Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
+ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def transitions_topic(source):
+    """'' -> 'transitions' (relative to the trainer's namespace); '/env0' -> '/env0/transitions'."""
+    return source.rstrip('/') + '/transitions' if source.strip('/') else 'transitions'
+
+
+class TrainerNode(Node):
+
+    def __init__(self):
+        super().__init__('trainer')
+        ro = lambda text: ParameterDescriptor(description=text, read_only=True)  # noqa: E731
+        self.declare_parameter('env', '', ro('Gymnasium env id the bridges simulate (networks, manifest)'))
+        self.declare_parameter('env_kwargs', '{}', ro('JSON object of gym.make keyword arguments'))
+        self.declare_parameter('algo', 'td3', ro("'td3' or 'ddpg' (every trick flag via `set`)"))
+        self.declare_parameter('config', '', ro('YAML file or packaged profile name (as detctl train --config)'))
+        self.declare_parameter('set', [''], ro("config overrides, e.g. ['hidden=[64,64]', 'batch_size=128']"))
+        self.declare_parameter('seed', 0, ro('seed of the networks and replay sampling'))
+        self.declare_parameter('sources', [''], ro("bridge namespaces, e.g. ['/env0', '/env1']"))
+        self.declare_parameter('run_dir', '', ro('output folder (default runs/<env>/trainer-<algo>-s<seed>)'))
+        self.declare_parameter('utd', -1.0, ro('updates per received transition (<0: gradient_steps/train_every)'))
+        self.declare_parameter('learning_starts', -1, ro('transitions before the first update (<0: config)'))
+        self.declare_parameter('checkpoint_every', 1000, ro('updates between announced actor checkpoints'))
+        self.declare_parameter('keep_checkpoints', 5, ro('actor checkpoints kept on disk (0 = all)'))
+        self.declare_parameter('persist_period', 30.0, ro('s between learner-state persists (0 = only on exit)'))
+        self.declare_parameter('resume', True, ro('resume from run_dir/learner when it exists'))
+        self.declare_parameter('max_updates', 0, ro('stop after this many updates: final checkpoint, exit (0=never)'))
+        self.declare_parameter('queue_depth', 10000, ro('keep-last depth of the transitions subscriptions'))
+        self.declare_parameter('diagnostics_period', 1.0, ro('s between /diagnostics messages'))
+        self.declare_parameter('log_throttle', 1.0, ro('s between repeated log lines of one rejection reason'))
+        p = lambda name: self.get_parameter(name).value  # noqa: E731
+
+        from policies.config import load_config
+        from policies.online import OnlineLearner
+        env = p('env')
+        if not env:
+            raise ValueError('no env: run with --ros-args -p env:=<Gymnasium id the bridges run>')
+        cfg = load_config(p('algo'), env, p('config') or None, [s for s in p('set') if s])
+        cfg['seed'] = int(p('seed'))
+        cfg['env_kwargs'] = json.loads(p('env_kwargs') or '{}')
+        if p('learning_starts') >= 0:
+            cfg['learning_starts'] = int(p('learning_starts'))
+        self.run_dir = os.path.abspath(p('run_dir') or os.path.join('runs', env, 'trainer-%s-s%d' % (
+            p('algo'), cfg['seed'])))
+        cfg.update(run_dir=self.run_dir, command=' '.join(sys.argv), mode='online')
+        self.learner = OnlineLearner(cfg, utd=p('utd') if p('utd') >= 0 else None)
+        self.state_dir = os.path.join(self.run_dir, 'learner')
+        self.ckpt_dir = os.path.join(self.run_dir, 'checkpoints')
+        self.checkpoint_every = max(1, int(p('checkpoint_every')))
+        self.keep_checkpoints = int(p('keep_checkpoints'))
+        self.persist_period = float(p('persist_period'))
+        self.max_updates = int(p('max_updates'))
+        if p('resume') and os.path.exists(os.path.join(self.state_dir, 'manifest.json')):
+            self.learner.restore(self.state_dir)
+            self.get_logger().info('resumed from %s: %d transitions in replay, %d updates, %d received' % (
+                self.state_dir, len(self.learner.buffer), self.learner.updates, self.learner.inserted))
+
+        # Callbacks only unpack + check and queue; the learner thread owns replay and agent, so an update
+        # never delays a callback and the DDS reader queue never fills while we learn.
+        self.queue = collections.deque()
+        self.throttle = RejectCounters(p('log_throttle'))
+        self.rates = {}
+        self.update_rate = RateMeter(time.monotonic())
+        self.last_checkpoint = ''
+        self.persists = 0
+        self.finished = threading.Event()
+        self.stop = threading.Event()
+        self.announce_pub = self.create_publisher(String, '~/new_policy', ANNOUNCE_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                         depth=int(p('queue_depth')))
+        self.sources = [s for s in p('sources')] or ['']
+        for src in self.sources:
+            topic = transitions_topic(src)
+            self.rates[src] = RateMeter(time.monotonic())
+            self.create_subscription(Float64MultiArray, topic, lambda m, s=src: self.on_transition(s, m), qos)
+        self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
+        self.publish_actor()  # the explorer can start at once (random-initialised actor before learning)
+        self.get_logger().info('%s on %s from %s: utd %.2f, learning_starts %d, checkpoint every %d updates -> %s' % (
+            cfg['algo'], env, [transitions_topic(s) for s in self.sources], self.learner.utd,
+            self.learner.learning_starts, self.checkpoint_every, self.run_dir))
+        self.thread = threading.Thread(target=self.learn_loop, name='learner', daemon=True)
+        self.thread.start()
+
+    # ------------------------------------------------------------------------------------ data in
+    def on_transition(self, source, msg):
+        self.rates[source].tick()
+        try:
+            tr = transition_msg.unpack_transition(msg)
+        except transition_msg.TransitionError as e:
+            reason = 'non_finite' if 'NaN' in str(e) else 'malformed'
+            return self.reject(source, reason, str(e))
+        self.queue.append((source, tr))
+
+    def reject(self, source, reason, detail):
+        self.learner.reject(reason)
+        suppressed = self.throttle.count(reason, time.monotonic())
+        if suppressed is not None:
+            more = ' (+%d similar suppressed)' % suppressed if suppressed else ''
+            self.get_logger().warning('rejected transition from %s [%s]: %s; not inserted [%d so far]%s' % (
+                transitions_topic(source), reason, detail, self.learner.rejected[reason], more))
+
+    # ------------------------------------------------------------------------------------ learner thread
+    def drain(self):
+        """Move queued transitions into replay (learner thread only). Checked here, where the per-source
+        index state lives, so duplicates are caught in arrival order."""
+        moved = 0
+        while self.queue:
+            source, tr = self.queue.popleft()
+            reason, detail = self.learner.check(source, tr)
+            if reason:
+                self.reject(source, reason, detail)
+                continue
+            self.learner.insert(source, tr)
+            moved += 1
+        return moved
+
+    def learn_loop(self):
+        L = self.learner
+        last_persist = time.monotonic()
+        try:
+            while not self.stop.is_set():
+                moved = self.drain()
+                n = min(L.updates_due(), 25)  # small chunks: drains and checkpoints stay timely
+                for _ in range(n):
+                    L.update()
+                    self.update_rate.tick()
+                    if L.updates % self.checkpoint_every == 0:
+                        self.publish_actor()
+                    if self.max_updates and L.updates >= self.max_updates:
+                        self.finish()
+                        return
+                if self.persist_period > 0 and time.monotonic() - last_persist >= self.persist_period:
+                    self.persist('periodic')
+                    last_persist = time.monotonic()
+                if not moved and not n:
+                    time.sleep(0.002)
+        except Exception as e:  # noqa: BLE001 - report, persist what we have, and stop cleanly
+            self.get_logger().error('learner thread failed: %r' % e)
+            self.finished.set()
+            raise
+
+    def publish_actor(self, name=None):
+        from policies.online import keep_newest
+        L = self.learner
+        path = os.path.join(self.ckpt_dir, name or 'actor-%08d' % L.updates)
+        L.save_actor(path)
+        if name is None:
+            keep_newest(self.ckpt_dir, 'actor-', self.keep_checkpoints)
+        self.last_checkpoint = path
+        self.announce_pub.publish(String(data=path))
+        return path
+
+    def persist(self, why):
+        t0 = time.monotonic()
+        self.learner.persist(self.state_dir)
+        self.persists += 1
+        self.get_logger().info('persisted learner state (%s): %d in replay, %d updates, %.2f s -> %s' % (
+            why, len(self.learner.buffer), self.learner.updates, time.monotonic() - t0, self.state_dir))
+
+    def finish(self):
+        path = self.publish_actor('final')
+        self.drain()
+        self.persist('max_updates')
+        self.get_logger().info('max_updates %d reached: final actor %s' % (self.max_updates, path))
+        self.finished.set()
+
+    def shutdown(self, why):
+        """Stop learning, take in what is queued, persist (SIGINT/SIGTERM path)."""
+        self.stop.set()
+        self.thread.join()
+        if not self.finished.is_set():
+            self.drain()
+            self.persist(why)
+
+    # ------------------------------------------------------------------------------------ diagnostics
+    def publish_diagnostics(self):
+        now = time.monotonic()
+        L = self.learner
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        fqn = self.get_fully_qualified_name()
+        rets = [r for s in L.sources.values() for r in s.returns]
+        vals = {'replay_size': len(L.buffer), 'received_total': L.inserted, 'updates': L.updates,
+                'updates_per_s': '%.1f' % self.update_rate.rate(now), 'updates_due': L.updates_due(),
+                'queued': len(self.queue), 'utd': L.utd, 'episodes': L.episodes(),
+                'recent_return_mean': '%.2f' % (sum(rets) / len(rets)) if rets else 'nan',
+                'last_checkpoint': self.last_checkpoint, 'persists': self.persists}
+        vals.update({k: '%.5g' % v for k, v in L.losses().items()})
+        vals.update({'rejected_' + k: v for k, v in L.rejected.items()})
+        st = DiagnosticStatus(name='%s: trainer' % fqn, hardware_id='detctl_ros', values=[
+            KeyValue(key=k, value=str(v)) for k, v in vals.items()])
+        bad = sum(L.rejected.values())
+        st.level = DiagnosticStatus.WARN if bad else DiagnosticStatus.OK
+        st.message = ('learning' if L.updates else 'warming up') + (' (%d rejected)' % bad if bad else '')
+        arr.status.append(st)
+        for src in self.sources:
+            s = L.sources[src] if src in L.sources else None
+            r = list(s.returns) if s else []
+            sv = {'topic': transitions_topic(src), 'transitions_per_s': '%.1f' % self.rates[src].rate(now),
+                  'received': s.received if s else 0, 'published': s.published if s else 0,
+                  'missing': s.missing if s else 0, 'gaps': s.gaps if s else 0,
+                  'restarts': s.restarts if s else 0, 'episodes': s.episodes if s else 0,
+                  'recent_return_mean': '%.2f' % (sum(r) / len(r)) if r else 'nan'}
+            ss = DiagnosticStatus(name='%s: source %s' % (fqn, src or '/'), hardware_id='detctl_ros', values=[
+                KeyValue(key=k, value=str(v)) for k, v in sv.items()])
+            ss.level = DiagnosticStatus.WARN if sv['missing'] else DiagnosticStatus.OK
+            ss.message = '%d missing' % sv['missing'] if sv['missing'] else 'no gaps'
+            arr.status.append(ss)
+        self.diag_pub.publish(arr)
+
+
+def main(args=None):
+    # Our own SIGINT/SIGTERM handling: persist the learner before the context goes away.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    handler = lambda signum, frame: stop.append(signum)  # noqa: E731
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    try:
+        node = TrainerNode()
+    except Exception as e:  # noqa: BLE001 - bad parameters / config / resume state: clear error, exit 2
+        print('trainer_node: error: %s' % e, file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        while rclpy.ok() and not stop and not node.finished.is_set():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        node.shutdown('signal %s' % stop[0] if stop else 'exit')
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
