@@ -124,7 +124,7 @@ def load_policy(path):
 
 # ---- the worker: rollout, n-step returns, loss, shared-optimiser step ----
 
-def worker(rank, cfg, spec, shared, opt, global_step, episodes, stop):
+def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
     torch.set_num_threads(1)
     seed = int(cfg['seed']) + 1000 * (rank + 1)
     torch.manual_seed(seed)
@@ -151,7 +151,7 @@ def worker(rank, cfg, spec, shared, opt, global_step, episodes, stop):
                 done_buf.append(float(terminated))
                 obs = next_obs
                 if 'episode' in info:
-                    episodes.put((rank, float(info['episode']['r']), int(info['episode']['l'])))
+                    episodes.put(('episode', rank, float(info['episode']['r']), int(info['episode']['l'])))
                 if terminated or truncated:
                     break
             bootstrap = 0.0 if terminated else float(local(torch.as_tensor(obs).unsqueeze(0))[1][0])
@@ -159,8 +159,8 @@ def worker(rank, cfg, spec, shared, opt, global_step, episodes, stop):
             obs, _ = env.reset()
         returns = nstep_returns(rew_buf, done_buf, bootstrap, gamma)
 
-        loss, _ = a3c_loss(local, torch.as_tensor(np.stack(obs_buf)), torch.stack(act_buf),
-                           torch.from_numpy(returns), cfg['value_coef'], cfg['entropy_coef'])
+        loss, parts = a3c_loss(local, torch.as_tensor(np.stack(obs_buf)), torch.stack(act_buf),
+                               torch.from_numpy(returns), cfg['value_coef'], cfg['entropy_coef'])
         local.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(local.parameters(), cfg['max_grad_norm'])
@@ -169,6 +169,11 @@ def worker(rank, cfg, spec, shared, opt, global_step, episodes, stop):
         opt.step()
         with global_step.get_lock():
             global_step.value += len(rew_buf)
+        with updates.get_lock():
+            updates.value += 1
+            u = updates.value
+        if rank == 0 and u % cfg['log_every'] < cfg['workers']:
+            episodes.put(('loss', {k: float(v) for k, v in parts.items()}))
     env.close()
 
 
@@ -246,9 +251,10 @@ def train(cfg):
 
     ctx = mp.get_context(cfg.get('mp_start', 'fork'))
     global_step = ctx.Value('l', step)
+    updates = ctx.Value('l', 0)
     episodes = ctx.Queue()
     stop = ctx.Event()
-    procs = [ctx.Process(target=worker, args=(r, cfg, spec, shared, opt, global_step, episodes, stop), daemon=True)
+    procs = [ctx.Process(target=worker, args=(r, cfg, spec, shared, opt, global_step, updates, episodes, stop), daemon=True)
              for r in range(int(cfg['workers']))]
     for p in procs:
         p.start()
@@ -263,13 +269,16 @@ def train(cfg):
     try:
         while any(p.is_alive() for p in procs):
             try:
-                rank, ret, length = episodes.get(timeout=0.2)
-                games += 1
-                logger.episode(global_step.value, ret, length, worker=rank)
+                item = episodes.get(timeout=0.2)
+                if item[0] == 'episode':
+                    games += 1
+                    logger.episode(global_step.value, item[2], item[3], worker=item[1])
+                else:
+                    logger.scalars(global_step.value, **item[1])
             except queue_mod.Empty:
                 pass
             step = global_step.value
-            logger.progress(step, 0)
+            logger.progress(step, updates.value)
             if next_eval is not None and step >= next_eval:
                 next_eval += cfg['eval_every']
                 last_eval, rets, snapshot = _evaluate(shared, cfg, eval_env, step)

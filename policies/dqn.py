@@ -214,7 +214,7 @@ def action_spec(env):
     return {'type': 'discrete', 'n': int(env.action_space.n), 'meanings': meanings, 'low': None, 'joints': None}
 
 
-def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None):
+def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None, timing=None):
     opt_tensors, opt_meta = optimizer_state(agent.opt, 'opt')
     state = {**opt_tensors, 'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state),
              'env_rng': json_tensor(env.unwrapped.np_random.bit_generator.state)}
@@ -232,7 +232,7 @@ def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result
         'seed': cfg['seed'], 'env_steps': counters['step'], 'episodes': counters['episode'],
         'games': counters['games'], 'updates': agent.updates, 'eval': eval_result,
         'human_scores': atari.human_scores(cfg['env_id']), 'serve': {'network': 'q', 'dtype': 'float32'},
-        'resumable': True, **ckpt.provenance(),
+        'resumable': True, 'timing': timing, **ckpt.provenance(),
     }
     return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
 
@@ -301,7 +301,7 @@ def train(cfg):
     save_replay = cfg.get('save_replay', False)
     max_games = cfg.get('max_episodes') or 0
     want_ckpt, last_eval = False, None
-    t_start, step0 = time.time(), counters['step']
+    t_start, step0, updates0 = time.time(), counters['step'], agent.updates
     eps = epsilon_at(cfg, counters['step'], counters['games'])
     while counters['step'] < cfg['total_steps'] and not (max_games and counters['games'] >= max_games):
         step = counters['step']
@@ -354,21 +354,23 @@ def train(cfg):
             eps = epsilon_at(cfg, step, counters['games'])
         logger.progress(step, agent.updates)
 
+    train_wall = time.time() - t_start
     if last_eval is not None and last_eval['step'] == counters['step']:
         final_eval = last_eval  # just evaluated (stop_return): same policy, same seeds
+    elif not cfg['eval_episodes']:
+        final_eval = None
     else:
         final_eval, rets = _evaluate(agent, cfg, eval_env, n_actions, counters['step'])
         logger.evaluation(counters['step'], final_eval['mean'], final_eval['std'], rets)
-    final = save(os.path.join(run_dir, 'final'), agent, cfg, prep, env, counters, np_rng,
-                 replay if save_replay else None, final_eval)
-    wall = time.time() - t_start
-    logger.close()
     steps = counters['step'] - step0
+    timing = {'train_wall_s': round(train_wall, 3), 'train_steps': steps, 'train_updates': agent.updates - updates0}
+    final = save(os.path.join(run_dir, 'final'), agent, cfg, prep, env, counters, np_rng,
+                 replay if save_replay else None, final_eval, timing)
+    logger.close()
     human = atari.human_scores(cfg['env_id'])
-    print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s, %d updates), eval %.1f +- %.1f over %d episodes '
-          '(eps %.3f)%s -> %s' % (
-              cfg['algo'], cfg['env_id'], steps, wall, steps / max(wall, 1e-9), agent.updates, final_eval['mean'],
-              final_eval['std'], final_eval['episodes'], cfg['eval_epsilon'],
-              '; human: seed %.1f, Nature %.1f' % (human['seed_human'], human['nature_human']) if human else '',
-              final))
+    score = ('eval %.1f +- %.1f over %d episodes (eps %.3f)' % (
+        final_eval['mean'], final_eval['std'], final_eval['episodes'], cfg['eval_epsilon'])) if final_eval else 'no eval'
+    print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s, %d updates), %s%s -> %s' % (
+        cfg['algo'], cfg['env_id'], steps, train_wall, steps / max(train_wall, 1e-9), agent.updates, score,
+        '; human: seed %.1f, Nature %.1f' % (human['seed_human'], human['nature_human']) if human else '', final))
     return final

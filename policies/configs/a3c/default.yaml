@@ -37,3 +37,4 @@ checkpoint_every: 500000
 threads: 1
 tensorboard: true
 env_kwargs: {}
+log_every: 100              # worker 0 sends loss scalars every N shared updates
