@@ -1,0 +1,166 @@
+"""The main job (`make demo`): a trained actor drives the simulator over ROS 2 topics.
+
+`sim_bridge` (lockstep or realtime) and `policy_node` run as separate processes over loopback DDS; this
+process watches the topics, prints each episode's return next to offline `detctl eval`'s for the same seed,
+the control latency (state seen -> command seen) p50/p99 and the loop rate, then stops the policy node
+(which must publish zero effort) and the bridge.
+"""
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ACTORS = os.path.join(REPO, 'results', 'actors')
+
+
+def shipped_actor(env_id):
+    path = os.path.join(ACTORS, env_id)
+    return path if os.path.exists(os.path.join(path, 'manifest.json')) else None
+
+
+def quick_actor(env_id):
+    """No shipped actor for this env: train a small TD3 one (cached under runs/demo/)."""
+    run = os.path.join(REPO, 'runs', 'demo', env_id)
+    final = os.path.join(run, 'final')
+    if not os.path.exists(os.path.join(final, 'manifest.json')):
+        print('[demo] no shipped actor for %s: training a quick TD3 actor into %s' % (env_id, run), flush=True)
+        subprocess.run([sys.executable, '-m', 'detctl_ros.cli', 'train', '--algo', 'td3', '--env', env_id,
+                        '--run-dir', run, '--set', 'save_replay=false'], check=True)
+    return final
+
+
+def offline_returns(checkpoint, seeds):
+    """`detctl eval`'s return for each seed (same code path as the CLI)."""
+    from policies.evaluate import run_episode
+    from policies.registry import algo_module
+    from policies.checkpoint import load_manifest
+    manifest = load_manifest(checkpoint)
+    module = algo_module(manifest['algo'])
+    policy = module.load_policy(checkpoint)
+    env = module.make_eval_env(manifest)
+    out = [run_episode(policy, env, seed=s, action_spec=policy.action_spec)[0] for s in seeds]
+    env.close()
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--env', default='Hopper-v5')
+    p.add_argument('--checkpoint', help='actor checkpoint (default: results/actors/<env>)')
+    p.add_argument('--episodes', type=int, default=3)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    p.add_argument('--video', metavar='OUT.mp4', help='also render the first episode offline to a video')
+    p.add_argument('--timeout', type=float, default=300.0)
+    args = p.parse_args(argv)
+
+    from detctl_ros.ros_env import isolate_dds
+    domain = isolate_dds()
+    checkpoint = args.checkpoint or shipped_actor(args.env) or quick_actor(args.env)
+    print('[demo] %s | actor %s | %s | ROS_DOMAIN_ID=%d (localhost only)' % (
+        args.env, os.path.relpath(checkpoint, os.getcwd()), args.mode, domain), flush=True)
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, String
+
+    procs = []
+
+    def start(module, *params):
+        cmd = [sys.executable, '-m', module, '--ros-args', '--log-level', 'warn']
+        for k, v in params:
+            cmd += ['-p', '%s:=%s' % (k, v)]
+        procs.append(subprocess.Popen(cmd))
+        return procs[-1]
+
+    rclpy.init()
+    node = rclpy.create_node('detctl_demo')
+    episodes, state_seen, latency, last_cmd = [], {}, [], [None]
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+    def on_state(msg):
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        state_seen.setdefault(key, time.perf_counter())
+        last_state[0] = key
+
+    last_state = [None]
+
+    def on_cmd(msg):
+        last_cmd[0] = np.array(msg.data)
+        key = last_state[0]
+        if key in state_seen and key not in answered:
+            answered.add(key)
+            latency.append(time.perf_counter() - state_seen[key])
+
+    answered = set()
+    node.create_subscription(JointState, 'joint_states', on_state, qos)
+    node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_cmd, qos)
+    node.create_subscription(String, 'episodes', lambda m: episodes.append(json.loads(m.data)), QoSProfile(depth=100))
+
+    bridge = start('detctl_ros.sim_bridge_node', ('env', args.env), ('seed', args.seed), ('mode', args.mode))
+    policy = start('detctl_ros.policy_node', ('checkpoint', checkpoint))
+    t0 = time.time()
+    first_state = None
+    status = 0
+    try:
+        while len(episodes) < args.episodes:
+            rclpy.spin_once(node, timeout_sec=0.1)
+            if first_state is None and state_seen:
+                first_state = time.time()
+            for pr in procs:
+                if pr.poll() is not None:
+                    raise RuntimeError('%s exited with %s' % (pr.args[2], pr.returncode))
+            if time.time() - t0 > args.timeout:
+                raise TimeoutError('demo did not finish %d episodes in %.0f s' % (args.episodes, args.timeout))
+        wall = time.time() - (first_state or t0)
+        steps = sum(e['length'] for e in episodes[:args.episodes])
+    except (RuntimeError, TimeoutError) as e:
+        print('[demo] error: %s' % e, file=sys.stderr)
+        status = 1
+    finally:
+        # Stop the actor first: on SIGINT it must publish zero effort.
+        policy.send_signal(signal.SIGINT)
+        end = time.time() + 10
+        while policy.poll() is None and time.time() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        for _ in range(10):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        bridge.send_signal(signal.SIGINT)
+        for pr in procs:
+            try:
+                pr.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pr.kill()
+        node.destroy_node()
+        rclpy.shutdown()
+    if status:
+        return status
+
+    eps = episodes[:args.episodes]
+    offline = offline_returns(checkpoint, [e['seed'] for e in eps])
+    print('\n%-8s %-6s %-8s %-18s %-18s %s' % ('episode', 'seed', 'length', 'return (topics)', 'return (eval)', 'match'))
+    for e, off in zip(eps, offline):
+        print('%-8d %-6d %-8d %-18.3f %-18.3f %s' % (e['episode'], e['seed'], e['length'], e['return'], off,
+                                                    'exact' if e['return'] == off else 'diff %.3g' % (e['return'] - off)))
+    lat = np.array(latency) * 1e6
+    print('\ncontrol latency (state seen -> command seen, this observer): p50 %.0f us, p99 %.0f us over %d steps'
+          % (np.percentile(lat, 50), np.percentile(lat, 99), len(lat)))
+    print('control loop: %d steps in %.1f s = %.0f steps/s (%s)' % (steps, wall, steps / wall, args.mode))
+    zero = last_cmd[0] is not None and not np.any(last_cmd[0])
+    print('stop: last command after SIGINT %s' % ('is zero effort' if zero else 'is NOT zero: %s' % last_cmd[0]))
+    if args.video:
+        os.environ.setdefault('MUJOCO_GL', 'osmesa')
+        from detctl_ros.cli import main as detctl
+        detctl(['eval', checkpoint, '--episodes', '1', '--seed', str(eps[0]['seed']), '--video', args.video])
+    return 0 if zero else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
