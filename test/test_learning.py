@@ -67,3 +67,19 @@ def test_ddpg_seed_style_solves_inverted_pendulum(tmp_path):
     m = json.load(open(os.path.join(final, 'manifest.json')))
     assert m['config']['target_sync'] == 'hard' and not m['config']['twin_critics']
     assert m['eval']['mean'] >= 950, m['eval']
+
+
+def _have_osmesa():
+    import ctypes.util
+    return ctypes.util.find_library('OSMesa') is not None
+
+
+@pytest.mark.skipif(not _have_osmesa(), reason='libosmesa6 not installed (apt-get install libosmesa6)')
+def test_eval_writes_a_video(td3_run, tmp_path):
+    out = str(tmp_path / 'ip.mp4')
+    r = subprocess.run([os.path.join(BIN, 'detctl'), 'eval', os.path.join(td3_run, 'final'), '--episodes', '1',
+                        '--max-steps', '40', '--video', out], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, MUJOCO_GL='osmesa'))
+    assert r.returncode == 0, r.stderr
+    data = open(out, 'rb').read()
+    assert b'ftyp' in data[:32] and len(data) > 2000
