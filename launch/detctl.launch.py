@@ -1,0 +1,42 @@
+"""Jazzy launch file: sim_bridge + policy_node (+ optional trainer_node) with parameters.
+
+    ros2 launch detctl_ros detctl.launch.py env:=Hopper-v5 checkpoint:=/path/to/actor
+    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 mode:=realtime namespace:=env0
+    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 trainer:=true explore:=true
+
+(ros2 launch is not installable from PyPI wheels; with the venv, start the executables directly or use
+`make demo`.)
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+ARGS = {
+    'env': ('Hopper-v5', 'Gymnasium MuJoCo env id or MJCF model file for the bridge'),
+    'checkpoint': ('', 'actor checkpoint directory served by policy_node'),
+    'mode': ('lockstep', 'bridge stepping mode: lockstep | realtime'),
+    'seed': ('0', 'bridge seed (episode i is reseeded from it)'),
+    'namespace': ('', 'namespace for all nodes (e.g. env0)'),
+    'use_sim_time': ('true', 'nodes follow the bridge /clock'),
+    'explore': ('false', 'policy_node in explore mode (Gaussian noise) for data collection'),
+    'trainer': ('false', 'also start trainer_node learning from the bridge transitions'),
+}
+
+
+def generate_launch_description():
+    cfg = {k: LaunchConfiguration(k) for k in ARGS}
+    sim_time = PythonExpression(["'", cfg['use_sim_time'], "' == 'true'"])
+    nodes = [
+        Node(package='detctl_ros', executable='sim_bridge', name='sim_bridge', namespace=cfg['namespace'],
+             parameters=[{'env': cfg['env'], 'mode': cfg['mode'], 'seed': cfg['seed']}], output='screen'),
+        Node(package='detctl_ros', executable='policy_node', name='policy_node', namespace=cfg['namespace'],
+             parameters=[{'checkpoint': cfg['checkpoint'], 'use_sim_time': sim_time,
+                          'mode': PythonExpression(["'explore' if '", cfg['explore'], "' == 'true' else 'deterministic'"])}],
+             output='screen'),
+        Node(package='detctl_ros', executable='trainer_node', name='trainer_node', namespace=cfg['namespace'],
+             parameters=[{'use_sim_time': sim_time}], condition=IfCondition(cfg['trainer']), output='screen'),
+    ]
+    return LaunchDescription([DeclareLaunchArgument(k, default_value=v, description=d)
+                              for k, (v, d) in ARGS.items()] + nodes)
