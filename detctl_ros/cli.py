@@ -17,10 +17,42 @@ def _add_train(sub):
     p.add_argument('--seed', type=int)
     p.add_argument('--total-steps', type=int)
     p.add_argument('--no-progress', action='store_true')
+    p.add_argument('--from-bag', nargs='+', metavar='BAG', help='ddpg/td3: fill replay from the transition '
+                   'streams recorded in these MCAP bags (detctl record) and train offline, no env interaction')
+    p.add_argument('--updates', type=int, help='with --from-bag: gradient updates (default: one per transition)')
     return p
 
 
+def _train_from_bag(args):
+    """detctl train --from-bag: replay filled from recorded transitions, `updates` updates, a normal checkpoint."""
+    from detctl_ros import bag
+    from policies.config import load_config
+    from policies.online import train_offline
+    if args.algo not in ('ddpg', 'td3'):
+        raise SystemExit('detctl train --from-bag: only ddpg and td3 learn from transition streams')
+    try:
+        env, env_kwargs = (args.env, None) if args.env else bag.env_of(args.from_bag)
+        if not env:
+            raise SystemExit('detctl train --from-bag: no env_spec topic in %s; give --env' % args.from_bag)
+        cfg = load_config(args.algo, env, args.config, args.set)
+        if env_kwargs:
+            cfg['env_kwargs'] = env_kwargs
+        if args.seed is not None:
+            cfg['seed'] = args.seed
+        transitions = list(bag.read_transitions(args.from_bag, log=print))
+        run_dir = args.run_dir or os.path.join('runs', env, '%s-bag-s%d-%s' % (
+            args.algo, cfg['seed'], time.strftime('%Y%m%d-%H%M%S')))
+        cfg.update(run_dir=run_dir, command=' '.join(sys.argv), from_bag=[os.path.abspath(b) for b in args.from_bag])
+        final = train_offline(cfg, transitions, args.updates or len(transitions), run_dir)
+    except (bag.BagError, ValueError) as e:
+        raise SystemExit('detctl train --from-bag: error: %s' % e)
+    print(final)
+    return 0
+
+
 def cmd_train(args):
+    if args.from_bag:
+        return _train_from_bag(args)
     from policies.checkpoint import load_manifest
     from policies.config import apply_sets, load_config, merge
     from policies.registry import algo_module
@@ -123,7 +155,7 @@ def _register_optional():
     """Subcommands that live in their own modules; each module exposes add_parser(sub) and run(args)."""
     import importlib
     for name, mod in (('export', 'policies.export'), ('compare', 'policies.compare'),
-                      ('record', 'detctl_ros.record')):
+                      ('record', 'detctl_ros.record'), ('ship', 'policies.ship')):
         if name in COMMANDS:
             continue
         try:

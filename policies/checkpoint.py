@@ -67,6 +67,7 @@ def write_bytes_atomic(path, data):
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -122,8 +123,10 @@ def save_checkpoint(path, tensors, manifest, extra=None):
             json.dump(manifest, f, indent=2, sort_keys=True, default=_json_default)
             f.write('\n')
         for name in os.listdir(tmp):
+            os.chmod(os.path.join(tmp, name), 0o644)  # mkstemp/mkdtemp default to owner-only
             with open(os.path.join(tmp, name), 'rb') as f:
                 os.fsync(f.fileno())
+        os.chmod(tmp, 0o755)
         # Swap in: rename the old one aside first so `path` is never missing a manifest mid-swap for long.
         old = None
         if os.path.exists(path):

@@ -104,3 +104,15 @@ def test_pickle_files_are_refused_without_unpickling(tmp_path):
 def test_missing_checkpoint_is_clear(tmp_path):
     with pytest.raises(CheckpointError, match='does not exist'):
         load_actor(str(tmp_path / 'nope'))
+
+
+def test_shipped_actor_is_actor_only_and_acts_identically(tmp_path):
+    from policies.ship import ship_actor
+    path, actor = _make(tmp_path)
+    out = ship_actor(path, str(tmp_path / 'shipped'))
+    tensors, manifest = load_checkpoint(out)
+    assert all(k.startswith('actor.') for k in tensors) and not manifest['resumable']
+    assert manifest['shipped_from']['weights_sha256'] == load_checkpoint(path)[1]['weights_sha256']
+    obs = np.linspace(-1, 1, 5)
+    assert load_actor(out).act(obs).tobytes() == load_actor(path).act(obs).tobytes()
+    assert oct(os.stat(os.path.join(out, 'weights.safetensors')).st_mode & 0o777) == '0o644'
