@@ -174,11 +174,22 @@ def topics_of(paths):
     return out
 
 
+def message_class(type_name):
+    """'std_msgs/msg/String' -> the installed Python message class (BagError if it is not installed)."""
+    import importlib
+    parts = type_name.split('/')
+    if len(parts) != 3 or parts[1] != 'msg':
+        raise BagError('%r is not a message type name (pkg/msg/Type)' % type_name)
+    try:
+        return getattr(importlib.import_module('%s.msg' % parts[0]), parts[2])
+    except (ImportError, AttributeError) as e:
+        raise BagError('message type %s is not installed: %s' % (type_name, e)) from e
+
+
 def deserialize(bag_msg):
     """BagMessage -> the rclpy message object (the installed type, decoded from the CDR bytes)."""
     from rclpy.serialization import deserialize_message
-    from rosidl_runtime_py.utilities import get_message
-    return deserialize_message(bag_msg.data, get_message(bag_msg.type_name))
+    return deserialize_message(bag_msg.data, message_class(bag_msg.type_name))
 
 
 def source_of(topic):
