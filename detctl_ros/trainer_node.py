@@ -6,7 +6,8 @@ Subscribes `<source>/transitions` for every namespace in `sources` and fills one
 a thread of its own so the subscriptions never wait for an update; every `checkpoint_every` updates writes
 an actor checkpoint (`run_dir`/checkpoints/actor-<updates>, the offline format) and announces its path on
 `~/new_policy` (std_msgs/String, latched), which a policy_node in explore mode follows
-(`-p follow_topic:=/trainer/new_policy`). The learner state (networks, optimisers, counters, replay) is
+(`-p follow_topic:=/trainer/new_policy`; start it with `-p checkpoint:=<run_dir>/checkpoints/latest`,
+which the trainer writes before it has learnt anything). The learner state (networks, optimisers, counters, replay) is
 persisted to `run_dir`/learner every `persist_period` seconds and on SIGINT/SIGTERM; a restart with the
 same parameters resumes from it. /diagnostics: per-source rates and counts, replay size, updates/s,
 recent returns, losses, rejections. All learning logic is in policies/online.py (no ROS there).
@@ -182,6 +183,8 @@ class TrainerNode(Node):
         L.save_actor(path)
         if name is None:
             keep_newest(self.ckpt_dir, 'actor-', self.keep_checkpoints)
+            # a stable path to start an explorer with (-p checkpoint:=<run_dir>/checkpoints/latest)
+            L.save_actor(os.path.join(self.ckpt_dir, 'latest'))
         self.last_checkpoint = path
         self.announce_pub.publish(String(data=path))
         return path

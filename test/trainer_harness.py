@@ -1,0 +1,154 @@
+"""Shared pieces of the trainer/bag topic-level tests: node executables as subprocesses, an rclpy probe.
+
+Nothing is mocked: sim_bridge, policy_node, trainer_node and `detctl record` run as the real executables
+on the test session's DDS domain (conftest.py), and the probe is a real rclpy node reading /diagnostics.
+"""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+
+BIN = os.path.dirname(sys.executable)
+ENV_ID = 'InvertedPendulum-v5'
+# The reference setting that solves InvertedPendulum offline in ~7.5k steps (hidden 64-64, lr 1e-3, batch 128).
+SMALL = ['hidden=[64,64]', 'batch_size=128', 'actor_lr=0.001', 'critic_lr=0.001', 'learning_starts=1000']
+
+
+class Proc:
+    """An executable as a subprocess, its output in a log file the test can read."""
+
+    def __init__(self, exe, args=(), params=None, ns=None, log_dir='/tmp', name=None):
+        self.name = name or exe
+        self.log_path = os.path.join(str(log_dir), '%s-%d.log' % (self.name, time.monotonic_ns()))
+        self.log = open(self.log_path, 'w')
+        cmd = [os.path.join(BIN, exe), *args]
+        if params is not None or ns:
+            cmd.append('--ros-args')
+            if ns:
+                cmd += ['-r', '__ns:=%s' % ns]
+            for k, v in (params or {}).items():
+                if isinstance(v, bool):
+                    v = 'true' if v else 'false'
+                elif isinstance(v, (list, tuple)):
+                    v = '[' + ','.join("'%s'" % x if isinstance(x, str) else str(x) for x in v) + ']'
+                cmd += ['-p', '%s:=%s' % (k, v)]
+        self.cmd = cmd
+        self.p = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))
+
+    def text(self):
+        self.log.flush()
+        with open(self.log_path) as f:
+            return f.read()
+
+    def alive(self):
+        return self.p.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout=20):
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        if not self.log.closed:
+            self.log.close()
+        return self.p.returncode
+
+
+def bridge(log_dir, ns=None, seed=0):
+    params = {'env': ENV_ID, 'seed': seed, 'mode': 'lockstep'}
+    if ns:
+        params['clock_topic'] = 'clock'  # several bridges: one clock each, in its namespace
+    return Proc('sim_bridge', params=params, ns=ns, log_dir=log_dir, name='bridge' + (ns or '').replace('/', '-'))
+
+
+def explorer(log_dir, checkpoint, ns=None, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000):
+    return Proc('policy_node', params={
+        'checkpoint': checkpoint, 'mode': 'explore', 'explore_sigma': sigma, 'explore_sigma_end': sigma_end,
+        'explore_anneal_steps': anneal, 'explore_seed': seed, 'follow_topic': '/trainer/new_policy',
+        'watchdog_timeout': 0.0}, ns=ns, log_dir=log_dir, name='explorer' + (ns or '').replace('/', '-'))
+
+
+def trainer(log_dir, run_dir, sources=('',), algo='td3', sets=(), **params):
+    p = {'env': ENV_ID, 'algo': algo, 'run_dir': run_dir, 'sources': list(sources), 'set': list(sets) or [''],
+         'diagnostics_period': 0.5}
+    p.update(params)
+    return Proc('trainer_node', params=p, log_dir=log_dir, name='trainer')
+
+
+def wait_file(path, timeout=60.0, proc=None):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if os.path.exists(path):
+            return True
+        if proc is not None and not proc.alive():
+            raise AssertionError('%s exited (%s) before writing %s:\n%s' % (proc.name, proc.p.returncode, path,
+                                                                            proc.text()[-3000:]))
+        time.sleep(0.1)
+    return False
+
+
+class Probe:
+    """The test's rclpy node: the newest /diagnostics values of every status, by status name."""
+
+    def __init__(self, name='trainer_probe'):
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node(name, context=self.ctx)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.diag = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            d = {kv.key: kv.value for kv in st.values}
+            d['_message'] = st.message
+            d['_t'] = time.monotonic()
+            self.diag[st.name] = d
+
+    def spin_for(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_until(self, pred, timeout, procs=()):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            for p in procs:
+                if not p.alive():
+                    raise AssertionError('%s exited (%s):\n%s' % (p.name, p.p.returncode, p.text()[-3000:]))
+            self.executor.spin_once(timeout_sec=0.05)
+        return pred()
+
+    def value(self, status, key, cast=float, default=None):
+        d = self.diag.get(status)
+        if d is None or key not in d:
+            return default
+        return cast(d[key])
+
+    def fresh(self, status, seconds=1.5):
+        """Values of `status` published within the last `seconds` (or None)."""
+        d = self.diag.get(status)
+        return d if d is not None and time.monotonic() - d['_t'] < seconds else None
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+def trainer_status(source=None):
+    return '/trainer: trainer' if source is None else '/trainer: source %s' % (source or '/')
+
+
+def bridge_status(ns=None):
+    return '%s/sim_bridge' % (ns or '')
