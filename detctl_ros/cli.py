@@ -103,6 +103,10 @@ def cmd_eval(args):
     from policies.checkpoint import load_manifest
     from policies.evaluate import evaluate, write_video
     from policies.registry import algo_module
+    import torch
+    # One thread, like policy_node: torch's batch-1 matmul rounds differently with more threads, and a
+    # chaotic env (Ant) then diverges, so eval would depend on the machine's core count.
+    torch.set_num_threads(1)
     manifest = load_manifest(args.checkpoint)
     module = algo_module(manifest['algo'])
     policy = module.load_policy(args.checkpoint)
