@@ -52,6 +52,24 @@ def hard_update(target, source):
         t.copy_(s)
 
 
+FAST_PATHS = ('auto', 'off', 'bf16', 'fp32')
+
+
+def resolve_fast_path(mode, hidden):
+    """`fast_path` config -> 'off' | 'fp32' | 'bf16'. auto: bf16 where the CPU multiplies bf16 on AMX and the
+    layers are big enough for it to pay (>= 128 units), fp32-fused for big layers elsewhere, the plain
+    autograd update for small nets (which are env-bound anyway)."""
+    mode = {False: 'off', True: 'auto'}.get(mode, mode)  # YAML reads a bare `off` as false
+    if mode not in FAST_PATHS:
+        raise ValueError('fast_path must be one of %s, got %r' % ('|'.join(FAST_PATHS), mode))
+    if mode != 'auto':
+        return mode
+    if min(int(h) for h in hidden) < 128:
+        return 'off'
+    from policies.fast_update import cpu_has_fast_bf16
+    return 'bf16' if cpu_has_fast_bf16() else 'fp32'
+
+
 def linear_schedule(start, end, duration, t):
     if duration <= 0:
         return end
@@ -78,12 +96,19 @@ class DDPG:
         critic_params = list(self.critic1.parameters())
         if self.critic2 is not None:
             critic_params += list(self.critic2.parameters())
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg['actor_lr'], foreach=True)
+        self.fast_path = resolve_fast_path(cfg.get('fast_path', 'off'), hidden)
+        # Same Adam either way; the fast path runs it as one fused kernel per optimiser.
+        self.opt_impl = {'fused': True} if self.fast_path != 'off' else {'foreach': True}
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg['actor_lr'], **self.opt_impl)
         self.critic_opt = torch.optim.Adam(critic_params, lr=cfg['critic_lr'],
-                                           weight_decay=cfg['critic_weight_decay'], foreach=True)
+                                           weight_decay=cfg['critic_weight_decay'], **self.opt_impl)
         self.critic_updates = 0
         self.actor_updates = 0
         self.last = {}
+        self.fast = None
+        if self.fast_path != 'off':
+            from policies.fast_update import FastUpdate
+            self.fast = FastUpdate(self, self.fast_path)
 
     def targets(self):
         return [n for n in (self.actor_target, self.critic1_target, self.critic2_target) if n is not None]
@@ -95,6 +120,8 @@ class DDPG:
         return pairs
 
     def update(self, batch):
+        if self.fast is not None:  # same update, hand-fused (policies/fast_update.py)
+            return self.fast.update(batch)
         cfg = self.cfg
         obs, act, rew, next_obs, done = (batch[k] for k in ReplayBuffer.FIELDS)
 
@@ -155,7 +182,8 @@ class DDPG:
         out = {}
         for name, m in self.modules().items():
             out.update(ckpt.state_dict_prefixed(name, m))
-        return out
+        # fp32 copies: the fast path's parameters are views into stacked tensors, which safetensors refuses
+        return {k: v.detach().clone() for k, v in out.items()}
 
     def optimizer_tensors(self):
         """Adam state as flat tensors + JSON-able scalars (no pickle)."""
@@ -180,6 +208,8 @@ class DDPG:
                     st[k] = tensors['%s.%s.%s' % (oname, pid, k)]
                 state[int(pid)] = st
             opt.load_state_dict({'state': state, 'param_groups': meta[oname]['param_groups']})
+            for group in opt.param_groups:  # keep this agent's Adam implementation, whoever saved it
+                group.update({'foreach': None, 'fused': None, **self.opt_impl})
 
     def load_tensors(self, tensors, source):
         for name, m in self.modules().items():
@@ -260,8 +290,12 @@ def make_eval_env(manifest, render_mode=None):
     return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
 
 
-def train(cfg):
-    """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact."""
+def train(cfg, on_step=None):
+    """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact.
+
+    `pause_at` > 0: stop at the first episode end at or after that env step, leaving a resumable
+    checkpoints/latest (and no final eval), so long runs can share a machine in chunks.
+    `on_step(step, agent)`, if given, is called after every env step (benchmarks time the loop with it)."""
     torch.set_num_threads(int(cfg.get('threads', 1)))
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
@@ -326,12 +360,19 @@ def train(cfg):
             episode += 1
             logger.episode(step, ep_ret, ep_len)
             ep_ret, ep_len = 0.0, 0
-            if want_ckpt:
+            pause = 0 < int(cfg.get('pause_at') or 0) <= step
+            if want_ckpt or pause:
                 save(latest, agent, cfg, spec, step, episode, np_rng, env,
                      buffer if cfg['save_replay'] else None, last_eval)
                 want_ckpt = False
+            if pause:
+                logger.close()
+                print('[detctl] paused at step %d; continue with --resume %s' % (step, latest))
+                return latest
             obs, _ = env.reset()
         logger.progress(step, agent.critic_updates)
+        if on_step is not None:
+            on_step(step, agent)
 
     rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env, cfg['eval_episodes'],
                     seed=seed + 10_000)

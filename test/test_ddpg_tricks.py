@@ -98,7 +98,7 @@ def test_hard_sync_every_c_and_not_before():
 
 
 def test_soft_sync_tau_each_actor_update():
-    agent, cfg = _agent('td3', policy_delay=1, tau=0.25)
+    agent, cfg = _agent('td3', policy_delay=1, tau=0.25, target_sync='soft')  # InvertedPendulum-v5.yaml syncs hard
     t0 = _params(agent.critic1_target)
     agent.update(_batch(seed=4))
     for t, b, s in zip(agent.critic1_target.parameters(), t0, agent.critic1.parameters()):

@@ -31,5 +31,10 @@ checkpoint_every: 50000
 save_replay: true
 log_every: 1000
 threads: 1
+# update implementation (policies/fast_update.py): auto | off | bf16 | fp32. auto = bf16 matmuls (fp32 master
+# weights, fp32 first/last layers) on AMX CPUs for >=128-unit nets, fp32-fused elsewhere, plain autograd for
+# small nets. off = the readable autograd update in policies/ddpg.py. Saved actors are fp32 either way.
+fast_path: auto
+pause_at: 0                 # >0: stop at the first episode end after this step, resumable (chunked runs)
 env_kwargs: {}
 tensorboard: true
