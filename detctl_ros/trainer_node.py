@@ -38,7 +38,11 @@ ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=Histor
 
 def transitions_topic(source):
     """'' -> 'transitions' (relative to the trainer's namespace); '/env0' -> '/env0/transitions'."""
-    return source.rstrip('/') + '/transitions' if source.strip('/') else 'transitions'
+    return service_name(source, 'transitions')
+
+
+def service_name(source, name):
+    return source.rstrip('/') + '/' + name if source.strip('/') else name
 
 
 class TrainerNode(Node):
@@ -61,6 +65,9 @@ class TrainerNode(Node):
         self.declare_parameter('persist_period', 30.0, ro('s between learner-state persists (0 = only on exit)'))
         self.declare_parameter('resume', True, ro('resume from run_dir/learner when it exists'))
         self.declare_parameter('max_updates', 0, ro('stop after this many updates: final checkpoint, exit (0=never)'))
+        self.declare_parameter('max_update_lag', 0, ro(
+            'simulated sources: pause the bridges (their pause service) while more updates than this are owed, '
+            'resume at half, so the update-to-data ratio holds on a busy CPU (0 = never pause: live robots)'))
         self.declare_parameter('queue_depth', 10000, ro('keep-last depth of the transitions subscriptions'))
         self.declare_parameter('diagnostics_period', 1.0, ro('s between /diagnostics messages'))
         self.declare_parameter('log_throttle', 1.0, ro('s between repeated log lines of one rejection reason'))
@@ -111,6 +118,14 @@ class TrainerNode(Node):
             self.rates[src] = RateMeter(time.monotonic())
             self.create_subscription(Float64MultiArray, topic, lambda m, s=src: self.on_transition(s, m), qos)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
+        self.max_update_lag = int(p('max_update_lag'))
+        self.paced, self.pauses = False, 0
+        if self.max_update_lag > 0:
+            from std_srvs.srv import Trigger
+            self.pace_clients = [(self.create_client(Trigger, service_name(s, 'pause')),
+                                  self.create_client(Trigger, service_name(s, 'resume'))) for s in self.sources]
+            self.call_sources(1, quiet=True)  # a predecessor killed while pausing them left them waiting
+            self.create_timer(0.05, self.pace)
         self.publish_actor()  # the explorer can start at once (random-initialised actor before learning)
         self.get_logger().info('%s on %s from %s: utd %.2f, learning_starts %d, checkpoint every %d updates -> %s' % (
             cfg['algo'], env, [transitions_topic(s) for s in self.sources], self.learner.utd,
@@ -211,6 +226,28 @@ class TrainerNode(Node):
             self.drain()
             self.persist(why)
 
+    # ------------------------------------------------------------------------------------ pacing
+    def pace(self):
+        """Hold the simulated sources while the learner is behind (lockstep bridges simply wait)."""
+        lag = self.learner.updates_due()
+        if not self.paced and lag > self.max_update_lag:
+            self.paced = True
+            self.pauses += 1
+            self.call_sources(0)
+        elif self.paced and (lag <= self.max_update_lag // 2 or self.finished.is_set()):
+            self.paced = False
+            self.call_sources(1)
+
+    def call_sources(self, which, quiet=False):
+        from std_srvs.srv import Trigger
+        for clients in self.pace_clients:
+            c = clients[which]
+            if c.service_is_ready() or c.wait_for_service(timeout_sec=1.0 if quiet else 0.0):
+                c.call_async(Trigger.Request())
+            elif not quiet:
+                self.get_logger().warning('%s is not available: cannot pace that source' % c.srv_name,
+                                          throttle_duration_sec=10.0)
+
     # ------------------------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self):
         now = time.monotonic()
@@ -223,7 +260,8 @@ class TrainerNode(Node):
                 'updates_per_s': '%.1f' % self.update_rate.rate(now), 'updates_due': L.updates_due(),
                 'queued': len(self.queue), 'utd': L.utd, 'episodes': L.episodes(),
                 'recent_return_mean': '%.2f' % (sum(rets) / len(rets)) if rets else 'nan',
-                'last_checkpoint': self.last_checkpoint, 'persists': self.persists}
+                'last_checkpoint': self.last_checkpoint, 'persists': self.persists,
+                'sources_paused': int(self.paced), 'pauses': self.pauses}
         vals.update({k: '%.5g' % v for k, v in L.losses().items()})
         vals.update({'rejected_' + k: v for k, v in L.rejected.items()})
         st = DiagnosticStatus(name='%s: trainer' % fqn, hardware_id='detctl_ros', values=[
@@ -268,6 +306,9 @@ def main(args=None):
             executor.spin_once(timeout_sec=0.1)
     finally:
         node.shutdown('signal %s' % stop[0] if stop else 'exit')
+        if node.max_update_lag > 0:  # never leave the bridges paused behind us
+            node.call_sources(1)
+            executor.spin_once(timeout_sec=0.2)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
