@@ -261,9 +261,9 @@ def train(cfg):
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)
     agent = DQN(spec, cfg)
-    capacity = int(min(cfg['buffer_size'], cfg['total_steps'] + cfg.get('max_episodes', 0) + 16))
+    capacity = int(cfg['buffer_size'])  # np.zeros commits pages lazily: a short run touches only what it uses
     if kind == 'pixels':
-        replay = FrameReplay(capacity + 64, frame_shape=env.observation_space.shape[1:],
+        replay = FrameReplay(capacity, frame_shape=env.observation_space.shape[1:],
                              stack=env.observation_space.shape[0], seed=seed + 1)
     else:
         obs_dim = int(np.prod(env.observation_space.shape))

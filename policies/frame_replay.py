@@ -34,7 +34,8 @@ class FrameReplay:
         self._episode_pos = -1
         self._j = np.arange(self.stack)
         if verbose:
-            print('[frame_replay] %d slots x %s uint8 frames, stack %d: %.2f GiB allocated (%.0f bytes/transition)'
+            print('[frame_replay] %d slots x %s uint8 frames, stack %d: %.2f GiB at capacity (%.0f bytes/transition; '
+                  'pages are committed as it fills)'
                   % (self.capacity, 'x'.join(map(str, frame_shape)), self.stack, self.nbytes / 2 ** 30,
                      self.nbytes / self.capacity), flush=True)
 

@@ -45,7 +45,7 @@ def test_rebuilt_stacks_equal_env_observations(capacity):
 def test_million_transitions_fit_well_under_8_gib(capsys):
     replay = FrameReplay(1_000_000, seed=0)  # np.zeros is lazily committed: this allocates no RSS yet
     assert replay.nbytes < 7.0 * 2 ** 30
-    assert 'GiB allocated' in capsys.readouterr().out
+    assert 'GiB at capacity' in capsys.readouterr().out
 
 
 def test_save_load_roundtrip(tmp_path):
