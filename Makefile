@@ -20,7 +20,8 @@ demo: venv
 	$(PY) -m detctl_ros.demo $(DEMO_ARGS)
 
 bench: venv
-	$(PY) benchmarks/run_all.py
+	$(PY) -m pip install -q --no-deps -r requirements-bench.txt
+	$(PY) benchmarks/run_all.py $(BENCH_ARGS)
 
 colcon-check: venv
 	bash scripts/colcon_check.sh
