@@ -46,7 +46,7 @@ def child_ours(args):
             'buffer_size=%d' % args.buffer_size, 'batch_size=32', 'train_every=4', 'gradient_steps=1',
             'target_update_every=1000', 'lr=1.0e-4', 'eps_fraction=0.1', 'eps_end=0.01', 'eval_every=0',
             'eval_episodes=0', 'checkpoint_every=%d' % (10 * args.steps), 'threads=%d' % args.threads,
-            'tensorboard=false', 'seed=0']
+            'tensorboard=false', 'seed=0', 'amp_bf16=%s' % ('true' if args.amp else 'false')]
     cfg = load_config('dqn', ENV_ID, None, sets)
     with tempfile.TemporaryDirectory() as d:
         cfg.update(run_dir=d, resume=None, command='bench', progress=False)
@@ -101,9 +101,11 @@ def child_sb3(args):
 
 
 def run_child(which, args):
+    amp = which == 'ours-bf16'
+    which = 'ours' if amp else which
     cmd = [sys.executable, os.path.abspath(__file__), '--child', which, '--steps', str(args.steps),
            '--learning-starts', str(args.learning_starts), '--buffer-size', str(args.buffer_size),
-           '--threads', str(args.threads)]
+           '--threads', str(args.threads)] + (['--amp'] if amp else [])
     env = dict(os.environ, OMP_NUM_THREADS=str(args.threads), MKL_NUM_THREADS=str(args.threads))
     out = subprocess.run(cmd, capture_output=True, text=True, env=env,
                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -120,6 +122,8 @@ def main():
     p.add_argument('--learning-starts', type=int, default=1000)
     p.add_argument('--buffer-size', type=int, default=100000)
     p.add_argument('--threads', type=int, default=1)
+    p.add_argument('--bf16', action='store_true', help='also run ours with bf16 autocast updates (amp_bf16=true)')
+    p.add_argument('--amp', action='store_true', help=argparse.SUPPRESS)
     p.add_argument('--child', choices=['ours', 'sb3'])
     args = p.parse_args()
     if args.child:
@@ -136,10 +140,10 @@ def main():
     print('DQN on %s: %d agent steps (learning from step %d), batch 32, update every 4 steps, %d torch thread(s), '
           'CPU, torch %s' % (ENV_ID, args.steps, args.learning_starts, args.threads, torch.__version__), flush=True)
     results = {}
-    for which in ('sb3', 'ours'):
+    for which in ('sb3', 'ours') + (('ours-bf16',) if args.bf16 else ()):
         results[which] = r = run_child(which, args)
         r['steps_per_s'] = r['steps'] / r['wall_s']
-        print('  %-5s %7.1f agent steps/s %8.1f frames/s  %5d updates  peak RSS %6.0f MiB  | env step %.2f ms, '
+        print('  %-9s %7.1f agent steps/s %8.1f frames/s  %5d updates  peak RSS %6.0f MiB  | env step %.2f ms, '
               'act %.2f ms, update %.1f ms' % (which, r['steps_per_s'], r['steps_per_s'] * FRAME_SKIP, r['updates'],
                                                 r['peak_rss_mib'], r['parts']['env_step_ms'], r['parts']['act_ms'],
                                                 r['parts']['update_ms']), flush=True)
@@ -150,7 +154,10 @@ def main():
     per4 = {'env': 4 * o['env_step_ms'], 'inference': 4 * o['act_ms'], 'update': o['update_ms']}
     print('ours, per 4 agent steps once learning (greedy): env %.1f ms, inference <= %.1f ms, update %.1f ms '
           '-> limited by %s' % (per4['env'], per4['inference'], per4['update'], max(per4, key=per4.get)))
-    print(json.dumps({'ratio': ratio, **{k: {kk: vv for kk, vv in v.items()} for k, v in results.items()}}))
+    if 'ours-bf16' in results:
+        print('ratio ours-bf16/SB3: %.2fx agent steps/s (bf16 autocast updates, fp32 weights)' % (
+            results['ours-bf16']['steps_per_s'] / results['sb3']['steps_per_s']))
+    print(json.dumps({'ratio': ratio, **results}))
     return 0
 
 

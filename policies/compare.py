@@ -30,7 +30,7 @@ def add_parser(sub):
     p.add_argument('--total-steps', type=int, help='train first: the common env-step budget')
     p.add_argument('--seed', type=int, default=0)
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
-                   help='train first: override applied to every algorithm (e.g. eval_every=10000)')
+                   help='train first: override for every algorithm (eval_every=10000) or one (td3:learning_starts=500)')
     p.add_argument('--out-dir', help='train first: where the runs go (default runs/compare-<env>-<time>)')
     p.add_argument('--out', default='compare.png', help='overlaid plot (PNG)')
     p.add_argument('--table', help='also write the table here (Markdown)')
@@ -46,7 +46,10 @@ def train_all(env_id, algos, total_steps, seed, sets, out_dir):
     from policies.registry import algo_module
     dirs = []
     for algo in algos:
-        cfg = load_config(algo, env_id, None, list(sets))
+        # 'KEY=VALUE' applies to every algorithm, 'ALGO:KEY=VALUE' to that one only.
+        mine = [x.split(':', 1)[1] if ':' in x.split('=', 1)[0] else x for x in sets
+                if ':' not in x.split('=', 1)[0] or x.split(':', 1)[0] == algo]
+        cfg = load_config(algo, env_id, None, mine)
         cfg['total_steps'] = int(total_steps)
         cfg['seed'] = int(seed)
         run_dir = os.path.join(out_dir, algo)

@@ -80,13 +80,14 @@ class DQN:
         act = act.long().view(-1, 1)
 
         # TD target from the frozen target net (Double DQN: action chosen by the online net).
-        with torch.no_grad():
-            next_q_target = self.q_target(next_obs)
-            next_q_online = self.q(next_obs) if cfg['double'] else None
+        with torch.no_grad(), self.autocast():
+            next_q_target = self.q_target(next_obs).float()
+            next_q_online = self.q(next_obs).float() if cfg['double'] else None
             y = td_target(rew, done, cfg['gamma'], next_q_target, next_q_online)
 
         # Regress Q(s, a) onto y.
-        q_sa = self.q(obs).gather(1, act).squeeze(1)
+        with self.autocast():
+            q_sa = self.q(obs).float().gather(1, act).squeeze(1)
         loss = F.smooth_l1_loss(q_sa, y) if cfg['loss'] == 'huber' else F.mse_loss(q_sa, y)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -95,6 +96,11 @@ class DQN:
         self.opt.step()
         self.updates += 1
         self.last = {'loss': loss, 'q': q_sa}
+
+    def autocast(self):
+        # Optional bf16 mixed precision on CPU (weights, grads and Adam stay fp32): ~1.6x faster CNN updates on
+        # CPUs with AVX512-BF16. Off by default: the reference numbers are fp32.
+        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=bool(self.cfg.get('amp_bf16', False)))
 
     @torch.no_grad()
     def sync_target(self):

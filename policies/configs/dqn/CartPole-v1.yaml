@@ -1,22 +1,21 @@
-# CartPole: 128-128 MLP, one update per step, hard target sync every 500 steps, gamma 0.95 (a shorter
-# horizon keeps the Q targets small and the learning stable), evaluate every 1000 steps, stop once "solved".
-total_steps: 40000
-hidden: [128, 128]
+# CartPole (RL Baselines3 Zoo's tuned DQN settings): 256-256 MLP, bursts of 128 updates every 256 steps
+# against a target that is frozen during the burst; evaluate every 1000 steps and stop once "solved".
+total_steps: 50000
+hidden: [256, 256]
 head_hidden: 0
-gamma: 0.95
-buffer_size: 50000
+buffer_size: 100000
 learning_starts: 1000
 batch_size: 64
-lr: 1.0e-3
+lr: 2.3e-3
 adam_eps: 1.0e-8
 loss: huber
 max_grad_norm: 10
-train_every: 1
-gradient_steps: 1
-target_update_every: 500
+train_every: 256
+gradient_steps: 128
+target_update_every: 10
 eps_start: 1.0
-eps_end: 0.05
-eps_fraction: 0.2
+eps_end: 0.04
+eps_fraction: 0.16
 eval_epsilon: 0.0
 eval_every: 1000
 eval_episodes: 10
