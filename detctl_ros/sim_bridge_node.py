@@ -479,6 +479,48 @@ class SimBridgeNode(Node):
         return response
 
 
+def spin_lockstep(node, executor, slow_period=0.02):
+    """Lockstep main loop: wake on the command subscription alone, hand everything else to the executor.
+
+    Why: rclpy's executor rebuilds a wait set of every entity of the node on each wake (services,
+    parameter services, timers, QoS event handlers): ~150 us of CPU per step here, more than the physics.
+    This loop waits on a wait set holding only the command subscription, runs on_command as soon as a
+    command arrives, and gives the executor a turn (services, timers: republish, diagnostics) whenever it
+    is idle or at least every `slow_period` seconds.
+    """
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    ctx, sub = node.context, node.sub_cmd
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, ctx.handle)
+    timeout_ns = int(slow_period * 1e9)
+    try:
+        _lockstep_loop(node, executor, ctx, sub, wait_set, timeout_ns, slow_period)
+    except Exception:
+        if ctx.ok():
+            raise
+        # SIGINT/SIGTERM shut the context down between two waits: a normal exit
+
+
+def _lockstep_loop(node, executor, ctx, sub, wait_set, timeout_ns, slow_period):
+    next_slow = 0.0
+    while ctx.ok():
+        with sub.handle, ctx.handle:
+            wait_set.clear_entities()
+            wait_set.add_subscription(sub.handle)
+            wait_set.wait(timeout_ns)
+            ready = bool(wait_set.get_ready_entities('subscription'))
+            got = sub.handle.take_message(sub.msg_type, sub.raw) if ready else None
+        if got is not None:
+            node.on_command(got[0])
+        now = time.monotonic()
+        if got is None:  # idle for slow_period: let the executor drain what is ready
+            for _ in range(5):
+                executor.spin_once(timeout_sec=0)  # one ready callback (a command takes the same path)
+            next_slow = now + slow_period
+        elif now >= next_slow:  # busy stepping: one executor turn per slow_period
+            executor.spin_once(timeout_sec=0)
+            next_slow = now + slow_period
+
+
 def main(args=None):
     rclpy.init(args=args)
     try:
@@ -491,7 +533,10 @@ def main(args=None):
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
-        executor.spin()
+        if node.mode == 'lockstep':
+            spin_lockstep(node, executor)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
