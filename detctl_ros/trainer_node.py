@@ -63,6 +63,8 @@ class TrainerNode(Node):
         self.declare_parameter('checkpoint_every', 1000, ro('updates between announced actor checkpoints'))
         self.declare_parameter('keep_checkpoints', 5, ro('actor checkpoints kept on disk (0 = all)'))
         self.declare_parameter('persist_period', 30.0, ro('s between learner-state persists (0 = only on exit)'))
+        self.declare_parameter('bags', [''], ro('MCAP bags (detctl record) whose transitions fill replay first '
+                                                '(fresh start only; sources named bag:<namespace>)'))
         self.declare_parameter('resume', True, ro('resume from run_dir/learner when it exists'))
         self.declare_parameter('max_updates', 0, ro('stop after this many updates: final checkpoint, exit (0=never)'))
         self.declare_parameter('max_update_lag', 0, ro(
@@ -97,6 +99,8 @@ class TrainerNode(Node):
             self.learner.restore(self.state_dir)
             self.get_logger().info('resumed from %s: %d transitions in replay, %d updates, %d received' % (
                 self.state_dir, len(self.learner.buffer), self.learner.updates, self.learner.inserted))
+        elif [b for b in p('bags') if b]:
+            self.prefill([b for b in p('bags') if b])
 
         # Callbacks only unpack + check and queue; the learner thread owns replay and agent, so an update
         # never delays a callback and the DDS reader queue never fills while we learn.
@@ -107,6 +111,7 @@ class TrainerNode(Node):
         self.last_checkpoint = ''
         self.persists = 0
         self.finished = threading.Event()
+        self.failed = False
         self.stop = threading.Event()
         self.announce_pub = self.create_publisher(String, '~/new_policy', ANNOUNCE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -134,6 +139,17 @@ class TrainerNode(Node):
         self.thread.start()
 
     # ------------------------------------------------------------------------------------ data in
+    def prefill(self, bags):
+        from detctl_ros.bag import read_transitions
+        L = self.learner
+        before, rejected = L.inserted, collections.Counter()
+        for src, tr in read_transitions(bags, rejected, log=self.get_logger().warning):
+            L.offer('bag:' + src, tr)
+        for reason, n in rejected.items():
+            L.rejected[reason] += n
+        self.get_logger().info('replay prefilled with %d transitions from %s (rejected: %s)' % (
+            L.inserted - before, bags, {k: v for k, v in L.rejected.items() if v} or 'none'))
+
     def on_transition(self, source, msg):
         self.rates[source].tick()
         try:
@@ -186,8 +202,9 @@ class TrainerNode(Node):
                     last_persist = time.monotonic()
                 if not moved and not n:
                     time.sleep(0.002)
-        except Exception as e:  # noqa: BLE001 - report, persist what we have, and stop cleanly
+        except Exception as e:  # noqa: BLE001 - report and stop; the last persisted state stays valid
             self.get_logger().error('learner thread failed: %r' % e)
+            self.failed = True
             self.finished.set()
             raise
 
@@ -312,7 +329,7 @@ def main(args=None):
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return 1 if node.failed else 0
 
 
 if __name__ == '__main__':

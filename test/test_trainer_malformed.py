@@ -19,8 +19,20 @@ def good(i):
 
 
 def test_malformed_transitions_are_counted_logged_and_never_inserted(tmp_path):
+    from rclpy.serialization import serialize_message
+
+    from detctl_ros.bag import BagWriter
+    # a recorded bag prefills replay first (bags parameter): 20 good transitions and one malformed message
+    path = str(tmp_path / 'prefill.mcap')
+    w = BagWriter(path)
+    w.add_topic('/rec/transitions', 'std_msgs/msg/Float64MultiArray')
+    for i in range(20):
+        w.write('/rec/transitions', serialize_message(good(1000 + i)), i)
+    w.write('/rec/transitions', serialize_message(Float64MultiArray(data=[1.0])), 99)
+    w.close()
     run = str(tmp_path / 'run')
-    t = trainer(tmp_path, run, sources=['/bad'], algo='td3', persist_period=0.0, learning_starts=100000)
+    t = trainer(tmp_path, run, sources=['/bad'], algo='td3', persist_period=0.0, learning_starts=100000,
+                bags=[path])
     probe = Probe()
     try:
         assert wait_file(os.path.join(run, 'checkpoints', 'latest', 'manifest.json'), 90, t)
@@ -52,20 +64,21 @@ def test_malformed_transitions_are_counted_logged_and_never_inserted(tmp_path):
         pub.publish(good(9))
         st = trainer_status()
         # malformed: labels, short data, no layout, bad flag, extra dim; non_finite: NaN obs, Inf reward
-        want = {'malformed': 5, 'non_finite': 2, 'wrong_size': 1, 'action_out_of_range': 1, 'duplicate': 1}
+        want = {'malformed': 5 + 1, 'non_finite': 2, 'wrong_size': 1, 'action_out_of_range': 1, 'duplicate': 1}
         done = lambda: all(probe.value(st, 'rejected_' + k, int, -1) == v for k, v in want.items()) and \
-            probe.value(st, 'replay_size', int) == 10  # noqa: E731
+            probe.value(st, 'replay_size', int) == 20 + 10  # noqa: E731
         assert probe.spin_until(done, 30, [t]), probe.diag.get(st)
         assert probe.value(trainer_status('/bad'), 'received', int) == 10
         log = t.text()
         for reason in want:
             assert '[%s]' % reason in log, (reason, log[-3000:])
-        assert 'not inserted' in log
+        assert 'not inserted' in log and 'replay prefilled with 20 transitions' in log
 
         assert t.stop(signal.SIGINT) == 0
         with np.load(os.path.join(run, 'learner', 'replay.npz'), allow_pickle=False) as z:
-            assert z['obs'].shape == (10, 4)
-            sent = np.array([np.frombuffer(m.data, dtype=np.float64)[:4] for m in goods], dtype=np.float32)
+            assert z['obs'].shape == (30, 4)
+            sent = np.array([np.frombuffer(m.data, dtype=np.float64)[:4] for m in [good(1000 + i) for i in range(20)]
+                             + goods], dtype=np.float32)
             np.testing.assert_array_equal(z['obs'], sent)
             assert np.isfinite(z['obs']).all() and np.isfinite(z['rew']).all()
     finally:
