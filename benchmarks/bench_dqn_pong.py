@@ -81,6 +81,8 @@ def child_sb3(args):
     from stable_baselines3 import DQN
     from stable_baselines3.common.env_util import make_atari_env
     from stable_baselines3.common.vec_env import VecFrameStack
+    from policies.atari import register_ale
+    register_ale()  # ALE ids for gym.make (SB3 uses its own AtariWrapper on top)
     env = VecFrameStack(make_atari_env(ENV_ID, n_envs=1, seed=0), n_stack=4)
     model = DQN('CnnPolicy', env, learning_rate=1e-4, buffer_size=args.buffer_size,
                 learning_starts=args.learning_starts, batch_size=32, train_freq=4, gradient_steps=1,

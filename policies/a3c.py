@@ -308,9 +308,10 @@ def train(cfg):
         raise RuntimeError('a3c: %d worker(s) failed (exit codes %s)' % (len(bad), bad))
     step = global_step.value
     wall = time.time() - t_start
-    if solved is not None:  # the final checkpoint is exactly the evaluated weights
+    if solved is not None:  # the final checkpoint is exactly the evaluated weights (and their step count)
         shared.load_state_dict(solved.state_dict())
         final_eval = last_eval
+        step = last_eval['step']
     else:
         final_eval, rets, _ = _evaluate(shared, cfg, eval_env, step)
         logger.evaluation(step, final_eval['mean'], final_eval['std'], rets)

@@ -71,3 +71,19 @@ def test_standard_schedule_over_10_percent_of_steps(step, eps):
 def test_unknown_schedule_is_a_clear_error():
     with pytest.raises(ValueError, match='eps_schedule'):
         epsilon_at({'eps_schedule': 'exp'}, 0, 0)
+
+
+@pytest.mark.parametrize('env_id', ['PongNoFrameskip-v4', 'BreakoutNoFrameskip-v4', 'BoxingNoFrameskip-v4',
+                                    'VideoPinballNoFrameskip-v4'])
+def test_packaged_profiles_standard_and_seed(env_id):
+    from policies.config import load_config
+    std = load_config('dqn', env_id)
+    assert std['batch_size'] == 32 and std['train_every'] == 4 and std['cnn_channels'] == [32, 64, 64]
+    assert epsilon_at(std, 0, 0) == 1.0 and epsilon_at(std, std['total_steps'] // 10, 0) == pytest.approx(0.01)
+    seed = load_config('dddqn', env_id, 'seed')
+    assert seed['double'] and seed['dueling']  # the algorithm name still sets the flags
+    assert seed['lr'] == 5e-4 and seed['batch_size'] == 32 and seed['loss'] == 'mse' and seed['gamma'] == 0.99
+    assert 20_000 <= seed['buffer_size'] <= 100_000 and 100 <= seed['target_update_every'] <= 500
+    assert 16 <= seed['train_every'] <= 50 and 100 <= seed['max_episodes'] <= 500
+    assert epsilon_at(seed, 10 ** 6, 0) == 0.6 and epsilon_at(seed, 0, 500) == pytest.approx(0.1)
+    assert (std['obs_type'] == 'ram') == (seed['obs_type'] == 'ram') == env_id.startswith('VideoPinball')
