@@ -124,11 +124,17 @@ def cmd_eval(args):
     mean, std = float(np.mean(rets)), float(np.std(rets))
     if args.json:
         print(json.dumps({'checkpoint': args.checkpoint, 'env_id': manifest['env_id'], 'seed': args.seed,
-                          'returns': rets, 'lengths': lengths, 'mean': mean, 'std': std}))
+                          'returns': rets, 'lengths': lengths, 'mean': mean, 'std': std,
+                          'human_scores': manifest.get('human_scores')}))
     else:
         for i, (r, n) in enumerate(zip(rets, lengths)):
             print('episode %d (seed %d): return %.2f, %d steps' % (i, args.seed + i, r, n))
         print('%s on %s: %.2f +- %.2f over %d episodes' % (manifest['algo'], manifest['env_id'], mean, std, len(rets)))
+        human = manifest.get('human_scores')  # Atari: the seed's own human score and the Nature paper's
+        if human:
+            print('human reference: seed report %.1f, Mnih et al. 2015 %.1f (random %.1f) -> agent/human(seed) %s'
+                  % (human['seed_human'], human['nature_human'], human['random'],
+                     '%.0f%%' % (100 * mean / human['seed_human']) if human['seed_human'] > 0 else 'n/a'))
     return 0
 
 
