@@ -162,7 +162,8 @@ class EffortMapper:
         self.zero = np.zeros(len(joints), dtype=np.float64)
 
     def __call__(self, action):
-        effort = np.clip(self.amap.ctrl_to_effort(action), self.amap.effort_lo, self.amap.effort_hi)
+        # minimum/maximum == np.clip here, without np.clip's Python-level wrapper cost
+        effort = np.minimum(np.maximum(self.amap.ctrl_to_effort(action), self.amap.effort_lo), self.amap.effort_hi)
         return effort[self.perm]
 
 

@@ -28,6 +28,7 @@ from std_srvs.srv import Trigger
 
 from detctl_ros.policy_logic import (REJECT_REASONS, ExplorationNoise, LatencyStats, PolicyCore, RateMeter,
                                      RejectCounters, Served, Watchdog, checkpoint_problems)
+from detctl_ros.spin import make_executor, spin
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -54,8 +55,9 @@ def load_served(path, backend='torch', command_joints=None, seen_joints=None, ex
         from policies.export import load_onnx_actor
         actor = load_onnx_actor(path)
     else:
+        from detctl_ros.fast_actor import fast_actor
         from policies.actor import load_actor
-        actor = load_actor(path)
+        actor = fast_actor(load_actor(path))
     served = Served(actor, checkpoint_id(path, actor.manifest), command_joints, explore)
     probe = probe_obs if probe_obs is not None else np.zeros(served.obs.dim)
     a = np.asarray(actor.act(probe), dtype=np.float64)  # a forward pass before it may serve
@@ -91,6 +93,8 @@ class PolicyNode(LifecycleNode):
                                                      '(e.g. /trainer/new_policy); empty = do not follow'))
         self.declare_parameter('diagnostics_period', 1.0, d('s between /diagnostics messages'))
         self.declare_parameter('log_throttle', 1.0, d('s between repeated log lines of one rejection reason'))
+        self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
+                                                        "'single', 'events' or 'multi' (rclpy executors)"))
 
         self.counters = RejectCounters(self.get_parameter('log_throttle').value)
         self.latency = LatencyStats()
@@ -112,8 +116,8 @@ class PolicyNode(LifecycleNode):
 
         self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
-        self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.sub_joints = self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
+        self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         follow = self.get_parameter('follow_topic').value
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
@@ -370,14 +374,14 @@ def main(args=None):
     import torch
     torch.set_num_threads(1)  # deterministic, and the control loop must not fight torch's thread pool
     node = PolicyNode()
-    executor = rclpy.executors.SingleThreadedExecutor()
+    kind = node.get_parameter('executor').value
+    executor = make_executor(kind)
     executor.add_node(node)
     if node.get_parameter('autostart').value:
         if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
             node.trigger_activate()
     try:
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.1)
+        spin(node, executor, kind, [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)], stop)
     finally:
         if node.active:
             node.active = False

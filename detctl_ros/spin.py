@@ -1,0 +1,75 @@
+"""Executors for control-loop nodes, chosen by name: 'waitset' (default for policy_node), 'single', 'events',
+'multi'.
+
+Why 'waitset': rclpy's executors rebuild a wait set of every entity of the node on each wake (lifecycle and
+parameter services, timers, QoS event handlers): on this machine that is ~100-150 us of CPU per message,
+more than the actor's forward pass. The wait-set loop waits on the hot subscriptions alone, runs their
+callbacks as soon as a message is there, and gives the executor a turn (services, timers, parameter
+changes) whenever no message came for `idle_s`, and at least every `busy_s` while messages stream.
+(sim_bridge_node.spin_lockstep does the same for the bridge's command subscription.)
+"""
+import contextlib
+import time
+
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+EXECUTORS = ('waitset', 'single', 'events', 'multi')
+
+
+def make_executor(kind, context=None):
+    if kind not in EXECUTORS:
+        raise ValueError('executor must be one of %s, not %r' % (', '.join(EXECUTORS), kind))
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'multi':
+        return MultiThreadedExecutor(num_threads=2, context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
+    """Run until the context shuts down or `stop` (a list) is non-empty.
+
+    hot: [(subscription, callback)] served directly by the 'waitset' loop (ignored by the other kinds).
+    """
+    ctx = node.context
+    if kind != 'waitset':
+        while ctx.ok() and not stop:
+            executor.spin_once(timeout_sec=0.1)
+        return
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    wait_set = _rclpy.WaitSet(len(hot), 0, 0, 0, 0, 0, ctx.handle)
+    timeout_ns = int(idle_s * 1e9)
+    next_turn = 0.0
+    while ctx.ok() and not stop:
+        got = []
+        try:
+            with contextlib.ExitStack() as held:
+                held.enter_context(ctx.handle)
+                for sub, _ in hot:
+                    held.enter_context(sub.handle)
+                wait_set.clear_entities()
+                for sub, _ in hot:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.wait(timeout_ns)
+                ready = wait_set.get_ready_entities('subscription')
+                for sub, cb in hot:
+                    if sub.handle.pointer in ready:
+                        m = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if m is not None:
+                            got.append((cb, m[0]))
+        except Exception:  # noqa: BLE001 - the context went down between two waits (signal): normal exit
+            if ctx.ok():
+                raise
+            return
+        for cb, msg in got:
+            cb(msg)
+        now = time.monotonic()
+        if not got:  # idle: let the executor run whatever is ready (timers, services, parameters)
+            for _ in range(5):
+                executor.spin_once(timeout_sec=0)
+            next_turn = now + busy_s
+        elif now >= next_turn:  # streaming: one executor turn per busy_s keeps services answering
+            executor.spin_once(timeout_sec=0)
+            next_turn = now + busy_s
+
