@@ -225,6 +225,8 @@ class PolicyNode(LifecycleNode):
                 reason, detail, self.get_parameter('on_bad_input').value, more))
 
     def on_watchdog(self):
+        if self.ready is not None and self.core is not None:
+            self._swap(self.ready)  # same thread as the state callback: still between two commands
         if self.active and self.watchdog.check(time.monotonic()):
             self.watchdog_trips += 1
             self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
@@ -273,7 +275,8 @@ class PolicyNode(LifecycleNode):
             self.ready = served
 
     def _swap(self, served):
-        self.ready = None
+        if self.ready is served:  # a newer one the loader may have set meanwhile stays for the next turn
+            self.ready = None
         old = self.core.served.checkpoint_id
         try:
             self.core.swap(served)

@@ -15,7 +15,7 @@ import pytest
 import torch
 from lifecycle_msgs.msg import Transition
 
-from policy_node_harness import SEC, Probe, Proc, train_checkpoint
+from policy_node_harness import SEC, Probe, Proc, announce_publisher, train_checkpoint
 
 torch.set_num_threads(1)
 WATCHDOG, PERIOD = 1.0, 0.05
@@ -180,6 +180,41 @@ def test_same_bytes_in_other_processes_and_onnx_within_tolerance(served, referen
     finally:
         twin.stop(signal.SIGKILL)
         onnx.stop(signal.SIGKILL)
+
+
+def test_explore_mode_seeded_noise_and_follows_announcements(served, reference, ckpt, tmp_path):
+    """explore: actor + N(0, sigma)*(high-low)/2, clipped, reproducible from the seed; a trainer's
+    announcement (std_msgs/String path, latched) hot-reloads the actor."""
+    from detctl_ros.policy_logic import EffortMapper, ExplorationNoise
+    r = reference
+    spec = r['actor'].manifest['action_spec']
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'mode': 'explore', 'explore_sigma': 0.3, 'explore_seed': 5,
+                                'follow_topic': '/pn_test/new_policy', 'diagnostics_period': 0.25},
+                str(tmp_path), name='explore', ros_args=['-r', '__ns:=/explore'])
+    probe = Probe('probe_explore', node='/explore/policy_node', ns='/explore/')
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+        noise = ExplorationNoise(spec['low'], spec['high'], 0.3, 0.3, 0, seed=5)
+        mapper = EffortMapper(spec)
+        a = r['actor'].act(np.concatenate([r['pos'][1:], np.clip(r['vel'], -10, 10)]))
+        for k in range(3):
+            cmd = probe.send_state((k + 1) * SEC, r['names'], r['pos'], r['vel'])
+            assert cmd.tobytes() == mapper(noise(a)).tobytes()
+            assert cmd.tobytes() != r['effort'].tobytes()
+        # the trainer announces a new actor: followed (a copy of the same weights under another name)
+        other = str(tmp_path / 'actor-42')
+        shutil.copytree(ckpt, other)
+        pub = announce_publisher(probe, '/pn_test/new_policy')
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 10)
+        pub.publish(__import__('std_msgs.msg', fromlist=['String']).String(data=other))
+        assert probe.spin_until(lambda: probe.diag.get('checkpoint_path') == other, 20), (probe.diag, proc.text())
+        assert probe.diag['reloads'] == '1' and 'trainer announced' in proc.text()
+        cmd = probe.send_state(10 * SEC, r['names'], r['pos'], r['vel'])  # noise stream continues across reloads
+        assert cmd.tobytes() == mapper(noise(a)).tobytes()
+    finally:
+        probe.close()
+        proc.stop(signal.SIGKILL)
 
 
 def test_sigterm_publishes_zero_effort_and_exits_cleanly(served, reference):
