@@ -7,8 +7,11 @@ publishes once per new state: steps/s, and the round trip state(t) -> state(t+1)
 responder, command, physics step, next publish). policy_node's own state-receipt -> command-publish latency
 comes from its /diagnostics. CPU per step of each process is read from /proc.
 
-    .venv/bin/python benchmarks/bench_control_loop.py                 # Hopper, 8 s per run
-    .venv/bin/python benchmarks/bench_control_loop.py --executors single,events,waitset --seconds 5
+    .venv/bin/python benchmarks/bench_control_loop.py            # Hopper; waitset + single; 3 x 8 s per variant
+    .venv/bin/python benchmarks/bench_control_loop.py --executors waitset,single,events,multi --seconds 5
+
+Numbers are comparable within one invocation only (this 2-core machine is shared); CPU per step is the
+least load-sensitive of them.
 
 Targets (issue 5): >= 1000 lockstep steps/s with policy_node, and its p99 <= 1.3x the bare echo's.
 """
@@ -193,12 +196,14 @@ def main():
     ap.add_argument('--warmup', type=float, default=2.0)
     ap.add_argument('--executors', default='waitset,single',
                     help='comma list of: waitset (policy_node default), single, events, multi')
+    ap.add_argument('--repeats', type=int, default=3, help='interleaved repeats; medians are reported')
     ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--act-dim', type=int, default=3, help=argparse.SUPPRESS)
     ap.add_argument('--executor', default='single', help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.echo:
         return echo(args)
+    import numpy as np
     dom = isolate_dds()
     tmp = tempfile.mkdtemp(prefix='bench_control_loop-')
     ckpt = args.checkpoint or hopper_checkpoint(tmp)
@@ -207,30 +212,49 @@ def main():
     act_dim = len(m['action_spec']['joints'])
     print('control loop: %s, actor %s hidden %s, ROS_DOMAIN_ID=%d, logs in %s' % (
         args.env, m['algo'], m['networks']['actor']['hidden'], dom, tmp), flush=True)
-    results = []
-    for ex in args.executors.split(','):
+    runs = []
+    executors = args.executors.split(',')
+    for rep in range(args.repeats):  # interleaved, so slow drifts of the machine's load hit every variant
+        for ex in executors:
+            for target in ('policy', 'echo'):
+                r = run_pair(args, target, ex, ckpt, act_dim, tmp)
+                r['repeat'] = rep
+                runs.append(r)
+                print('  %-6s %-8s %6.0f steps/s  round trip p50 %5.0f us  p99 %5.0f us   CPU/step bridge %4.0f us, '
+                      '%s %4.0f us%s  [load %.1f]' % (
+                          target, ex, r['steps_per_s'], r['rtt_p50_us'], r['rtt_p99_us'], r['bridge_cpu_us_per_step'],
+                          target, r['responder_cpu_us_per_step'],
+                          '   (node: state->command p50 %.0f us p99 %.0f us, rejected %d)' % (
+                              r['node_latency_p50_us'], r['node_latency_p99_us'], r['rejected'])
+                          if target == 'policy' else '', r['load_average']), flush=True)
+    keys = ('steps_per_s', 'rtt_p50_us', 'rtt_p99_us', 'bridge_cpu_us_per_step', 'responder_cpu_us_per_step')
+    med = {}
+    for ex in executors:
         for target in ('policy', 'echo'):
-            r = run_pair(args, target, ex, ckpt, act_dim, tmp)
-            results.append(r)
-            print('  %-6s %-8s %6.0f steps/s  round trip p50 %5.0f us  p99 %5.0f us   CPU/step bridge %4.0f us, '
-                  '%s %4.0f us%s' % (target, ex, r['steps_per_s'], r['rtt_p50_us'], r['rtt_p99_us'],
-                                     r['bridge_cpu_us_per_step'], target, r['responder_cpu_us_per_step'],
-                                     '   (node: state->command p50 %.0f us p99 %.0f us, rejected %d)' % (
-                                         r['node_latency_p50_us'], r['node_latency_p99_us'], r['rejected'])
-                                     if target == 'policy' else ''), flush=True)
+            rs = [r for r in runs if r['target'] == target and r['executor'] == ex]
+            med[target, ex] = {k: float(np.median([r[k] for r in rs])) for k in keys}
+    print('median over %d repeat(s):' % args.repeats)
+    for (target, ex), m in med.items():
+        print('  %-6s %-8s %6.0f steps/s  round trip p50 %5.0f us  p99 %5.0f us   CPU/step bridge %4.0f us, %s %4.0f us'
+              % (target, ex, m['steps_per_s'], m['rtt_p50_us'], m['rtt_p99_us'], m['bridge_cpu_us_per_step'], target,
+                 m['responder_cpu_us_per_step']))
     print('ratios (policy_node / bare echo, same executor):')
-    for ex in args.executors.split(','):
-        p = next(r for r in results if r['target'] == 'policy' and r['executor'] == ex)
-        e = next(r for r in results if r['target'] == 'echo' and r['executor'] == ex)
-        print('  %-8s steps/s %.2f   p50 %.2f   p99 %.2f   (targets: policy >= 1000 steps/s: %s, p99 <= 1.3x: %s)'
-              % (ex, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
-                 p['rtt_p99_us'] / e['rtt_p99_us'], 'yes' if p['steps_per_s'] >= 1000 else 'NO',
-                 'yes' if p['rtt_p99_us'] <= 1.3 * e['rtt_p99_us'] else 'NO'))
-    bare = [r for r in results if r['target'] == 'echo' and r['executor'] == 'single']
-    if bare:
-        for p in (r for r in results if r['target'] == 'policy'):
-            print('  policy_node[%s] vs bare echo[single]: steps/s %.2f, p99 %.2f' % (
-                p['executor'], p['steps_per_s'] / bare[0]['steps_per_s'], p['rtt_p99_us'] / bare[0]['rtt_p99_us']))
+    for ex in executors:
+        p, e = med['policy', ex], med['echo', ex]
+        print('  %-8s steps/s %.2f   p50 %.2f   p99 %.2f   CPU/step %.2f   (targets: policy >= 1000 steps/s: %s, '
+              'p99 <= 1.3x echo: %s)' % (ex, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
+                                         p['rtt_p99_us'] / e['rtt_p99_us'],
+                                         p['responder_cpu_us_per_step'] / e['responder_cpu_us_per_step'],
+                                         'yes' if p['steps_per_s'] >= 1000 else 'NO',
+                                         'yes' if p['rtt_p99_us'] <= 1.3 * e['rtt_p99_us'] else 'NO'))
+    if 'single' in executors:
+        e = med['echo', 'single']
+        for ex in executors:
+            p = med['policy', ex]
+            print('  policy_node[%s] vs bare echo[single]: steps/s %.2f, p50 %.2f, p99 %.2f' % (
+                ex, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
+                p['rtt_p99_us'] / e['rtt_p99_us']))
+    results = runs
     print(json.dumps({'env': args.env, 'load_average': os.getloadavg()[0], 'runs': results}))
     return 0
 
