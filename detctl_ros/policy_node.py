@@ -11,6 +11,7 @@ import array
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 
@@ -381,8 +382,14 @@ def main(args=None):
     executor = make_executor(kind)
     executor.add_node(node)
     if node.get_parameter('autostart').value:
-        if node.trigger_configure() == TransitionCallbackReturn.SUCCESS:
-            node.trigger_activate()
+        if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            # a plain `ros2 run` with a bad checkpoint must fail visibly, not idle unconfigured
+            # (with autostart:=false the node stays up and waits for a configure transition instead)
+            node.stop_loader()
+            node.destroy_node()
+            rclpy.try_shutdown()
+            return 2
+        node.trigger_activate()
     try:
         spin(node, executor, kind, [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)], stop)
     finally:
@@ -397,4 +404,4 @@ def main(args=None):
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

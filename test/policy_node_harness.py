@@ -42,6 +42,12 @@ def train_checkpoint(env_id, run_dir, steps=300, extra=()):
     return final
 
 
+def ckpt_for(tmp_path_factory, env_id, seed=0, extra=()):
+    """One training per checkpoint and pytest session (the directory is reused across tests and modules)."""
+    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-s%d-%d' % (env_id, seed, len(extra)))
+    return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra))
+
+
 class Proc:
     """A node executable as a subprocess; its log goes to a file the test can read."""
 

@@ -21,15 +21,9 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from detctl_ros.transition_msg import unpack_transition
-from policy_node_harness import BIN, Probe, Proc, train_checkpoint
+from policy_node_harness import BIN, Probe, Proc, ckpt_for
 
 torch.set_num_threads(1)
-
-
-def ckpt_for(tmp_path_factory, env_id, seed=0, extra=()):
-    # one training per checkpoint and pytest session (the directory is reused across tests/modules)
-    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-s%d-%d' % (env_id, seed, len(extra)))
-    return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra))
 
 
 def detctl_eval(ckpt, seed):

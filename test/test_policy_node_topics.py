@@ -15,7 +15,7 @@ import pytest
 import torch
 from lifecycle_msgs.msg import Transition
 
-from policy_node_harness import SEC, Probe, Proc, announce_publisher, train_checkpoint
+from policy_node_harness import SEC, Probe, Proc, announce_publisher, ckpt_for
 
 torch.set_num_threads(1)
 WATCHDOG, PERIOD = 1.0, 0.05
@@ -23,7 +23,7 @@ WATCHDOG, PERIOD = 1.0, 0.05
 
 @pytest.fixture(scope='module')
 def ckpt(tmp_path_factory):
-    return train_checkpoint('Hopper-v5', str(tmp_path_factory.mktemp('hopper') / 'run'))
+    return ckpt_for(tmp_path_factory, 'Hopper-v5')
 
 
 @pytest.fixture(scope='module')
@@ -53,6 +53,15 @@ def served(ckpt, tmp_path_factory):
     yield proc, probe
     probe.close()
     proc.stop(signal.SIGKILL)
+
+
+def test_bad_checkpoint_at_start_exits_with_a_clear_error(tmp_path):
+    bad = tmp_path / 'not-a-checkpoint'
+    bad.mkdir()
+    (bad / 'manifest.json').write_text('{"format": "something else"}')
+    proc = Proc('policy_node', {'checkpoint': str(bad)}, str(tmp_path))
+    assert proc.p.wait(60) == 2
+    assert 'configure failed' in proc.text() and 'not a detctl-checkpoint manifest' in proc.text()
 
 
 def test_actions_by_name_equal_in_process_bytes(served, reference):
