@@ -74,8 +74,10 @@ class SourceStats:
             self.ep_return = 0.0
 
     def state(self):
-        return {k: getattr(self, k) for k in ('received', 'published', 'next_index', 'missing', 'gaps',
-                                              'restarts', 'base', 'episodes', 'ep_return')} | {'returns': list(self.returns)}
+        out = {k: getattr(self, k) for k in ('received', 'published', 'next_index', 'missing', 'gaps', 'restarts',
+                                             'base', 'episodes', 'ep_return')}
+        out['returns'] = list(self.returns)
+        return out
 
     def load(self, d):
         for k, v in d.items():
