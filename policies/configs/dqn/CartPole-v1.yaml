@@ -1,5 +1,5 @@
 # CartPole (RL Baselines3 Zoo's tuned DQN settings): 256-256 MLP, bursts of 128 updates every 256 steps
-# against a target that is frozen during the burst; evaluate every 1000 steps and stop once "solved".
+# against a target that is frozen during the burst; evaluate every 2000 steps and stop once "solved".
 total_steps: 50000
 hidden: [256, 256]
 head_hidden: 0
@@ -17,7 +17,7 @@ eps_start: 1.0
 eps_end: 0.04
 eps_fraction: 0.16
 eval_epsilon: 0.0
-eval_every: 1000
+eval_every: 2000
 eval_episodes: 10
 stop_return: 475          # CartPole-v1 is "solved" at 475
 checkpoint_every: 10000
