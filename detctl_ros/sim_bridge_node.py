@@ -13,6 +13,7 @@ consumed without stepping, then the next episode's reset state is published. Whi
 state is republished with the same stamp so late joiners get going.
 """
 import array
+import collections
 import json
 import sys
 import time
@@ -73,6 +74,10 @@ class SimBridgeNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)]))
         self.declare_parameter('on_lockstep_timeout', 'wait', ParameterDescriptor(
             description="lockstep timeout: 'wait' (keep waiting) or 'truncate' (end the episode, reset)"))
+        self.declare_parameter('clock_skew_tolerance', 0.0, ParameterDescriptor(
+            description='lockstep: a command whose DDS source timestamp is more than this (s) before the '
+                        'current state was published is refused as stale (a burst); negative = no check '
+                        '(consumers on other hosts with unsynchronised clocks)', **ro))
         self.declare_parameter('republish_period', 0.1, ParameterDescriptor(
             description='lockstep: republish the waiting state (same stamp) this often, seconds', **ro))
         self.declare_parameter('auto_reset', True, ParameterDescriptor(
@@ -119,6 +124,9 @@ class SimBridgeNode(Node):
         self.lockstep_timeout = p('lockstep_timeout')
         self.on_lockstep_timeout = p('on_lockstep_timeout')
         self.republish_period = p('republish_period')
+        tol = p('clock_skew_tolerance')
+        self.stale_tolerance_ns = int(tol * 1e9) if tol >= 0 else -1
+        self.state_pub_ns = 0
         self.auto_reset = p('auto_reset')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.throttle = Throttle(1.0)
@@ -162,9 +170,11 @@ class SimBridgeNode(Node):
         self.last_publish_wall = 0.0
         self.timeout_warned = False
         self.cmd_since_tick = 0
-        self.last_tick = None
-        self.rt_window = [time.monotonic(), 0]  # (wall start, steps) for the real-time factor
-        self.rtf = float('nan')
+        self.rt_next = None       # realtime: wall-clock time the next step is due
+        # realtime: monotonic time of each step over the last 2 s, for the real-time factor
+        self.rt_steps = collections.deque(maxlen=max(3, int(round(2.0 / self.period)) + 1))
+        self.rt_total = None      # realtime: (wall, steps) at the start of stepping, for the overall factor
+        self.rtf = self.rtf_total = float('nan')
         self.late_s = []  # realtime: lateness of each tick (s), for the period report
 
         self._publish_spec(env_kwargs)
@@ -201,6 +211,8 @@ class SimBridgeNode(Node):
         self.pub_spec.publish(String(data=json.dumps(doc)))
 
     def publish_state(self, republish=False):
+        if not republish:
+            self.state_pub_ns = time.time_ns()  # before the first byte goes out: answers are written later
         sec, nsec = self.bridge.stamp
         pos, vel, eff = self.sim.read_joints()
         if self.pub_odom is not None:
@@ -275,7 +287,7 @@ class SimBridgeNode(Node):
         tr = self.bridge.step(ctrl)
         if self.mode == 'lockstep':
             # anything that arrived while stepping was sent before the new state existed: a burst
-            for m in self._drain():
+            for m, _ in self._drain():
                 self.bridge.counters['commands_received'] += 1
                 self.reject('burst', m.data)
         self.publish_state()
@@ -301,27 +313,32 @@ class SimBridgeNode(Node):
                 f'[{self.bridge.counters[reason]} so far{f", {more} not logged" if more else ""}]')
 
     def _drain(self):
-        """Commands already queued behind the one being handled. In lockstep they were sent for the same
-        state (a burst), so they must be taken now, before the next state goes out, or they would be
-        applied to a step they were not meant for."""
+        """(msg, info) of the commands already queued behind the one being handled. In lockstep they were
+        sent for the same state (a burst): take them now, before the next state goes out."""
         out = []
         with self.sub_cmd.handle:
             while True:
                 got = self.sub_cmd.handle.take_message(self.sub_cmd.msg_type, self.sub_cmd.raw)
                 if got is None:
                     return out
-                out.append(got[0])
+                out.append(got)
 
-    def on_command(self, msg):
-        msgs = [msg] + self._drain() if self.mode == 'lockstep' else [msg]
+    def _stale(self, info):
+        """Lockstep: was this command written before the current state was published? Then it cannot be
+        an answer to it (a burst, or a late answer to an earlier state). DDS source timestamps and our
+        publish time are the same system clock on one host; across hosts allow `clock_skew_tolerance`."""
+        if info is None or self.stale_tolerance_ns < 0:
+            return False
+        src = info.get('source_timestamp') or 0
+        return 0 < src < self.state_pub_ns - self.stale_tolerance_ns
+
+    def on_command(self, msg, info):
+        pending = [(msg, info)] + self._drain() if self.mode == 'lockstep' else [(msg, info)]
         c = self.bridge.counters
         applied = False
-        for m in msgs:
+        for m, inf in pending:
             c['commands_received'] += 1
             data = m.data
-            if applied:
-                self.reject('burst', data)  # sent for the state just answered, not for the new one
-                continue
             if not self.started:
                 self.reject('before_first_state', data)
                 continue
@@ -334,6 +351,9 @@ class SimBridgeNode(Node):
                 if self.cmd_since_tick > 1:
                     self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
                 self.held, self.held_wall = ctrl, time.monotonic()
+                continue
+            if applied or self._stale(inf):
+                self.reject('burst', data)  # sent for a state already answered, not for the current one
                 continue
             if not self.awaiting:
                 if self.paused and self.held is not None:
@@ -379,39 +399,64 @@ class SimBridgeNode(Node):
             self.pending_reset = True
             self.next_episode()
 
+    MAX_CATCHUP = 10  # realtime: steps run back to back when ticks come late, before the backlog is dropped
+
     def on_realtime_tick(self):
+        """Step on a wall-clock schedule (one step per control period, zero-order hold of the command).
+
+        The timer wakes us about once per period; the schedule, not the wake-up, decides how many steps
+        are due, so a late wake-up (a loaded CPU) is caught up with up to MAX_CATCHUP steps and the sim
+        keeps real time; a longer stall drops the backlog (counted) and the real-time factor shows it."""
         now = time.monotonic()
         if not self.started or self.paused or (self.bridge.done and not self.auto_reset):
-            self.last_tick = None
+            self.rt_next = None
             return
+        if self.rt_next is None:
+            self.rt_next = now
+            self.rt_total = (now, self.bridge.counters['steps'])
         c = self.bridge.counters
-        if self.last_tick is not None:
-            late = now - self.last_tick - self.period
-            self.late_s.append(late)
-            if late > 0.5 * self.period:
-                c['period_overruns'] += 1
-                if self.throttle.ready('overrun'):
-                    self.get_logger().warn(f'realtime: tick {late * 1e3:.1f} ms late (period '
-                                           f'{self.period * 1e3:.1f} ms) [{c["period_overruns"]} overruns]')
-        self.last_tick = now
+        late = now - self.rt_next
+        if late < -0.25 * self.period:
+            return  # woke early: not due yet
+        self.late_s.append(max(late, 0.0))
+        if late > 0.5 * self.period:
+            c['period_overruns'] += 1
+            if self.throttle.ready('overrun'):
+                self.get_logger().warn(f'realtime: step {late * 1e3:.1f} ms late (period '
+                                       f'{self.period * 1e3:.1f} ms) [{c["period_overruns"]} overruns]')
+        due = min(self.MAX_CATCHUP, int(late / self.period) + 1)
+        self.rt_next += due * self.period
+        if now - self.rt_next > self.period:  # still behind: give up on the backlog
+            skip = int((now - self.rt_next) / self.period)
+            c['steps_dropped'] += skip
+            self.rt_next += skip * self.period
         self.cmd_since_tick = 0
-        ctrl = self.held
-        if ctrl is None or now - self.held_wall > self.command_timeout:
-            if ctrl is not None:
-                c['command_timeouts'] += 1
-                if self.throttle.ready('command_timeout'):
-                    self.get_logger().warn(f'realtime: no command for {self.command_timeout:g}s: applying '
-                                           f'zero effort [{c["command_timeouts"]} timed-out ticks]')
-            ctrl = self.bridge.zero_ctrl
-        self.step_and_publish(ctrl)
-        self.rt_window[1] += 1
+        for _ in range(due):
+            ctrl = self.held
+            if ctrl is None or now - self.held_wall > self.command_timeout:
+                if ctrl is not None:
+                    c['command_timeouts'] += 1
+                    if self.throttle.ready('command_timeout'):
+                        self.get_logger().warn(f'realtime: no command for {self.command_timeout:g}s: applying '
+                                               f'zero effort [{c["command_timeouts"]} timed-out steps]')
+                ctrl = self.bridge.zero_ctrl
+            self.step_and_publish(ctrl)
+            self.rt_steps.append(time.monotonic())
+            if self.bridge.done and not self.auto_reset:
+                break
 
     def publish_diagnostics(self):
         now = time.monotonic()
-        t0, n = self.rt_window
-        if self.mode == 'realtime' and now > t0 and n:
-            self.rtf = n * self.sim.dt / (now - t0)
-        self.rt_window = [now, 0]
+        # real-time factor = sim time stepped / wall time, over the steps of the last 2 s (measured at
+        # the steps, so a late diagnostics callback does not distort it) and since stepping (re)started
+        steps = self.rt_steps
+        n = len(steps)
+        if n > 2:
+            self.rtf = (n - 1) * self.sim.dt / (steps[-1] - steps[0])
+        if self.rt_total is not None and n:
+            t0, s0 = self.rt_total
+            if steps[-1] > t0:
+                self.rtf_total = (self.bridge.counters['steps'] - s0 - 1) * self.sim.dt / (steps[-1] - t0)
         late = np.array(self.late_s[-1000:]) if self.late_s else np.zeros(1)
         self.late_s = self.late_s[-1000:]
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name=f'{self.get_fully_qualified_name()}',
@@ -420,7 +465,7 @@ class SimBridgeNode(Node):
             st.message += ' (paused)'
         vals = dict(self.bridge.counters)
         vals.update(episode=self.bridge.episode, step=self.bridge.step_in_episode, index=self.bridge.index,
-                    paused=int(self.paused), realtime_factor=self.rtf,
+                    paused=int(self.paused), realtime_factor=self.rtf, realtime_factor_total=self.rtf_total,
                     tick_late_p50_ms=float(np.percentile(late, 50) * 1e3),
                     tick_late_max_ms=float(late.max() * 1e3))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
@@ -430,7 +475,9 @@ class SimBridgeNode(Node):
         msg.header.stamp.sec, msg.header.stamp.nanosec = self.bridge.stamp
         self.pub_diag.publish(msg)
         if self.mode == 'realtime' and n:
-            self.get_logger().info(f'realtime factor {self.rtf:.3f}, overruns {self.bridge.counters["period_overruns"]}',
+            self.get_logger().info(f'realtime factor {self.rtf:.3f} (overall {self.rtf_total:.3f}), overruns '
+                                   f'{self.bridge.counters["period_overruns"]}, dropped '
+                                   f'{self.bridge.counters["steps_dropped"]}',
                                    throttle_duration_sec=10.0)
 
     # ------------------------------------------------------------------------------------ services
@@ -510,7 +557,7 @@ def _lockstep_loop(node, executor, ctx, sub, wait_set, timeout_ns, slow_period):
             ready = bool(wait_set.get_ready_entities('subscription'))
             got = sub.handle.take_message(sub.msg_type, sub.raw) if ready else None
         if got is not None:
-            node.on_command(got[0])
+            node.on_command(*got)
         now = time.monotonic()
         if got is None:  # idle for slow_period: let the executor drain what is ready
             for _ in range(5):

@@ -73,14 +73,15 @@ class BridgeProcess:
 class Probe:
     """Records what one bridge (namespace) publishes; sends commands; calls its services."""
 
-    def __init__(self, node, executor, ns='', clock_topic='/clock'):
+    def __init__(self, node, executor, ns='', clock_topic='/clock', state_depth=10):
         self.node, self.executor, self.ns = node, executor, ns.rstrip('/')
         n = self.ns
         self.states, self.transitions, self.episodes, self.odoms, self.clocks = [], [], [], [], []
         self.diag = None
         self.spec = None
         self._subs = [
-            node.create_subscription(JointState, f'{n}/joint_states', self._on_state, STATE_QOS),
+            node.create_subscription(JointState, f'{n}/joint_states', self._on_state,
+                                     QoSProfile(depth=state_depth, reliability=ReliabilityPolicy.RELIABLE)),
             node.create_subscription(Float64MultiArray, f'{n}/transitions', self._on_transition,
                                      QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)),
             node.create_subscription(String, f'{n}/episodes', lambda m: self.episodes.append(json.loads(m.data)),
@@ -159,6 +160,18 @@ class Probe:
         self.spin_until(lambda: any(t['stamp_ns'] == stamp for t in self.transitions[-3:]), timeout,
                         f'transition with stamp {stamp}')
         return next(t for t in reversed(self.transitions) if t['stamp_ns'] == stamp)
+
+    def wait_stamps(self, stamps, odom=False, timeout=5.0):
+        """Wait until joint_states (and odom) with each of these stamps arrived: topics are delivered
+        independently, so a transition can be seen before the state with the same stamp."""
+        want = set(stamps)
+
+        def have():
+            got = {s for s, _, _ in self.states}
+            if odom:
+                got &= {o.header.stamp.sec * 10**9 + o.header.stamp.nanosec for o in self.odoms}
+            return want <= got
+        self.spin_until(have, timeout, f'states with stamps {sorted(want)[:3]}...')
 
     def answer(self, stamp, efforts):
         self.answered.add(stamp)

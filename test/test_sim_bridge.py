@@ -30,9 +30,9 @@ def start(ros, tmp_path):
     node, ex = ros
     made = []
 
-    def _start(ns='/', probe_clock='/clock', wait=True, **params):
+    def _start(ns='/', probe_clock='/clock', wait=True, state_depth=10, **params):
         proc = BridgeProcess(tmp_path, ns, **params)
-        probe = Probe(node, ex, '' if ns == '/' else ns, clock_topic=probe_clock)
+        probe = Probe(node, ex, '' if ns == '/' else ns, clock_topic=probe_clock, state_depth=state_depth)
         made.append((proc, probe))
         if wait:
             try:
@@ -75,7 +75,7 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
     efforts = [rng.uniform(-260, 260, 3) for _ in range(steps)]  # some beyond 200 N·m: clamped
     log = probe.run_lockstep(efforts, zero=np.zeros(3))
     probe.spin_until(lambda: len(probe.transitions) >= steps, 10, 'all transitions')
-    probe.spin_for(0.1)
+    probe.wait_stamps([t['stamp_ns'] for t in probe.transitions])
     trs = probe.transitions
     assert [t['index'] for t in trs] == list(range(steps))
     states = _by_stamp(probe.states)
@@ -114,9 +114,10 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
         assert ep['length'] == len(rs) and ep['return'] == sum(rs) and ep['reason'] == 'env'
         assert ep['seed'] == episode_seed(seed, ep['episode'])
     # /clock: sim time, monotonic, dt per step inside an episode (+dt for each reset state)
-    clocks = [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.clocks]
+    clock_ns = lambda: [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.clocks]  # noqa: E731
+    probe.spin_until(lambda: {t['stamp_ns'] for t in trs} <= set(clock_ns()), 5, '/clock of every step')
+    clocks = clock_ns()
     assert all(b > a for a, b in zip(clocks, clocks[1:]))
-    assert {t['stamp_ns'] for t in trs} <= set(clocks)
     assert all(b['stamp_ns'] - a['stamp_ns'] == dt_ns for a, b in zip(trs, trs[1:]) if a['episode'] == b['episode'])
     assert proc.alive()
 
@@ -178,26 +179,32 @@ def test_every_bad_input_is_refused_and_bridge_stays_correct(start):
     assert proc.alive()
     assert not probe.transitions and probe.latest()[0] == stamp, 'no bad command may step the sim'
     # burst: several commands for one state -> exactly one step
+    # burst: several commands for one state -> exactly one step, even when some arrive after the next
+    # state is out (they were written before it, which their DDS source timestamps show)
     probe.answered.add(stamp)
     for _ in range(5):
         probe.send([50.0])
     probe.spin_for(0.5)
-    assert len(probe.transitions) == 1, 'a burst for one state must step once'
-    c = {k: probe.counter(k, fresh=(k == 'empty')) for k in
+    k = len(probe.transitions)
+    assert k == 1, 'a burst for one state must step once'
+    c = {name: probe.counter(name, fresh=(name == 'empty')) for name in
          ('empty', 'wrong_length', 'non_finite', 'absurd_magnitude', 'burst')}
-    assert c == {'empty': 1, 'wrong_length': 1, 'non_finite': 3, 'absurd_magnitude': 1, 'burst': 4}
+    assert {name: v for name, v in c.items() if name != 'burst'} == {'empty': 1, 'wrong_length': 1, 'non_finite': 3,
+                                                            'absurd_magnitude': 1}
+    assert c['burst'] == 4
+    probe.answered |= {s for s, _, _ in probe.states} - {probe.latest()[0]}
     out = proc.output()
     assert 'effort command has 2 values, want 1' in out and 'NaN or Inf' in out
     # still correct afterwards: every transition equals Gymnasium on the applied sequence
     rng = np.random.default_rng(2)
     efforts = [rng.uniform(-400, 400, 1) for _ in range(40)]
     probe.run_lockstep(efforts, zero=np.zeros(1))
-    probe.spin_until(lambda: len(probe.transitions) == 41, 5, 'transitions')
+    probe.spin_until(lambda: len(probe.transitions) == k + 40, 5, 'transitions')
     env = gym.make('InvertedPendulum-v5')
     amap = S.ActionMap(S.env_spec_from_env(env)['action_spec'])
     obs, _ = env.reset(seed=seed)
     episode = 0
-    for t, e in zip(probe.transitions, [np.array([50.0])] + efforts):
+    for t, e in zip(probe.transitions, [np.array([50.0])] * k + efforts):
         assert t['obs'].tobytes() == obs.tobytes()
         obs, r, term, trunc, _ = env.step(amap.effort_to_ctrl(e))
         assert t['next_obs'].tobytes() == obs.tobytes() and t['reward'] == r
@@ -239,7 +246,7 @@ def test_parameters_declared_and_lockstep_timeout_truncates(start, ros):
     probe.spin_until(lambda: probe.episodes, 3, 'episode truncated by lockstep timeout')
     assert probe.episodes[-1]['reason'] == 'lockstep_timeout' and probe.episodes[-1]['length'] == 2
     probe.spin_until(lambda: probe.counter('episodes') == 2, 3, 'next episode started')
-    assert 'no command for 0.3s' in proc.output()
+    assert 'lockstep: no command for' in proc.output()
 
 
 def test_start_paused_commands_before_first_state_and_pause_resume(start):
@@ -270,7 +277,7 @@ def test_start_paused_commands_before_first_state_and_pause_resume(start):
 
 def test_realtime_period_zoh_and_command_timeout(start):
     dt = 0.008
-    proc, probe = start('/rt', env='Hopper-v5', mode='realtime', command_timeout=0.3, seed=0,
+    proc, probe = start('/rt', state_depth=500, env='Hopper-v5', mode='realtime', command_timeout=0.3, seed=0,
                         env_kwargs={'terminate_when_unhealthy': False}, diagnostics_period=0.5)
     names = list(probe.latest()[1].name)
     act = [names.index(j) for j in ('thigh_joint', 'leg_joint', 'foot_joint')]
@@ -279,25 +286,55 @@ def test_realtime_period_zoh_and_command_timeout(start):
     # send at 25 Hz (slower than the 125 Hz control rate): zero-order hold fills the gaps
     for _ in range(25):
         probe.send(cmd)
+        last_send_stamp = probe.latest()[0]  # the bridge's sim time was at least this when we sent
         probe.spin_for(0.04)
-    held = [joint_arrays(m)[3][act] for _, m, _ in probe.states[t_start + 15:]]
-    assert held and all(np.allclose(e, cmd, rtol=0, atol=1e-9) for e in held), 'latest command held'
-    t_stop = len(probe.states)
-    probe.spin_for(0.6)
-    after = probe.states[t_stop:]
-    wall0 = after[0][2]
-    late = [joint_arrays(m)[3][act] for _, m, w in after if w - wall0 > 0.3 + 3 * dt + 0.05]
-    assert late and all(np.all(e == 0.0) for e in late), 'zero effort after the command timeout'
+    # a bad command is refused and the last good one stays held
+    probe.send([math.nan, 0.0, 0.0])
+    probe.send([1.0])
+    probe.spin_for(0.8)
+    states = probe.states[t_start:]
+    efforts = [joint_arrays(m)[3][act] for _, m, _ in states]
+    first = next(i for i, e in enumerate(efforts) if np.any(e != 0.0))
+    switch = next(i for i in range(first, len(efforts)) if np.all(efforts[i] == 0.0))
+    assert switch - first > 60 and all(np.allclose(e, cmd, rtol=0, atol=1e-9) for e in efforts[first:switch]), \
+        'the latest good command is held on every step, bad ones are refused'
+    assert len(efforts) - switch > 20 and all(np.all(e == 0.0) for e in efforts[switch:]), \
+        'zero effort after the command timeout, and it stays zero'
+    held_for = (states[switch][0] - last_send_stamp) * 1e-9  # sim seconds = wall seconds at RTF 1
+    assert -0.1 < held_for - 0.3 < 0.2, f'zero effort {held_for:.3f}s after the last command, timeout 0.3s'
     assert probe.counter('command_timeouts') > 0
-    # period: every state is one dt of sim time after the previous; wall-clock rate within 5 % of 125 Hz
-    stamps = np.array([s for s, _, _ in probe.states[t_start:]])
+    # period: every step is one dt of sim time, and the bridge holds real time: its real-time factor
+    # (sim time stepped / monotonic wall time over its last 2 s of steps) within 5 %
+    stamps = np.array([t['stamp_ns'] for t in probe.transitions])
     assert np.all(np.diff(stamps) == 8_000_000)
-    walls = np.array([w for _, _, w in probe.states[t_start:]])
-    mean_period = (walls[-1] - walls[0]) / (len(walls) - 1)
-    assert abs(mean_period - dt) / dt < 0.05, f'mean period {mean_period * 1e3:.3f} ms'
     rtf = probe.counter('realtime_factor')
     assert 0.95 < rtf < 1.05, f'real-time factor {rtf}'
+    assert probe.counter('non_finite', fresh=False) == 1 and probe.counter('wrong_length', fresh=False) == 1
+    idx = [t['index'] for t in probe.transitions]
+    assert idx == list(range(idx[0], idx[0] + len(idx))), 'one transition per realtime step, none lost'
     assert proc.alive()
+
+
+def test_no_auto_reset_waits_for_reset_service(start):
+    proc, probe = start('/nar', env='InvertedPendulum-v5', seed=2, auto_reset=False, max_episode_steps=3)
+    log = probe.run_lockstep([[1.0]] * 3, zero=[0.0])
+    probe.spin_until(lambda: probe.episodes, 5, 'episode end')
+    assert probe.episodes[0]['truncated'] and probe.episodes[0]['length'] == 3
+    terminal, _, _ = probe.wait_unanswered()
+    assert probe.transitions[-1]['truncated'] and probe.transitions[-1]['stamp_ns'] == terminal
+    probe.answer(terminal, [0.0])  # the terminal stamp's answer: consumed, no reset without the service
+    probe.spin_for(0.3)
+    assert probe.latest()[0] == terminal and len(probe.transitions) == 3
+    probe.send([1.0])
+    probe.spin_for(0.2)
+    assert probe.counter('episode_over') == 1 and len(probe.transitions) == 3
+    assert probe.call('reset').success
+    stamp, msg, _ = probe.wait_unanswered()
+    env = gym.make('InvertedPendulum-v5')
+    obs, _ = env.reset(seed=episode_seed(2, 1))
+    assert stamp == terminal + 40_000_000
+    assert np.concatenate([msg.position, msg.velocity]).tobytes() == obs.tobytes()
+    assert probe.counter('resets_during_episode') == 0 and len(log) == 3
 
 
 def test_namespaces_isolate_two_bridges(start):
@@ -321,14 +358,17 @@ def test_namespaces_isolate_two_bridges(start):
 
 def test_plain_mjcf_model_effort_maps_through_gear(start):
     path = f'{REPO}/sim_bridge/models/cart_arm.xml'
-    proc, probe = start('/mj', model=path, control_period=0.02)
+    # command order chosen by the joints parameter (actuator order is shoulder, cart_slide)
+    proc, probe = start('/mj', model=path, control_period=0.02, joints=['cart_slide', 'shoulder'])
     _, msg, _ = probe.latest()
     assert list(msg.name) == ['cart_slide', 'shoulder', 'elbow']
-    assert probe.spec['command_joints'] == ['shoulder', 'cart_slide']
+    assert probe.spec['command_joints'] == ['cart_slide', 'shoulder']
+    assert probe.spec['action_spec']['joints'] == ['shoulder', 'cart_slide']
     assert not probe.odoms, 'no floating base, no odom'
-    efforts = [[2.5, 100.0], [-1.0, -10.0], [0.5, 0.25]]  # 100 N > 40 N limit: clamped
-    probe.run_lockstep(efforts, zero=[0.0, 0.0])
+    efforts = [[2.5, 100.0], [-1.0, -10.0], [0.5, 0.25]]  # (shoulder, cart); 100 N > 40 N limit: clamped
+    probe.run_lockstep([e[::-1] for e in efforts], zero=[0.0, 0.0])
     probe.spin_until(lambda: len(probe.transitions) == 3, 5, 'transitions')
+    probe.wait_stamps([t['stamp_ns'] for t in probe.transitions])
     states = _by_stamp(probe.states)
     m = mujoco.MjModel.from_xml_path(path)
     d = mujoco.MjData(m)
@@ -354,6 +394,7 @@ def test_floating_base_odom_rebuilds_observation(start):
     rng = np.random.default_rng(0)
     probe.run_lockstep([rng.uniform(-150, 150, 8) for _ in range(15)], zero=np.zeros(8))
     probe.spin_until(lambda: len(probe.transitions) >= 15, 5, 'transitions')
+    probe.wait_stamps([t['stamp_ns'] for t in probe.transitions], odom=True)
     odoms = {od.header.stamp.sec * 10**9 + od.header.stamp.nanosec: od for od in probe.odoms}
     states = _by_stamp(probe.states)
     for t in probe.transitions[:15]:
