@@ -209,10 +209,12 @@ class OnlineLearner:
 
 
 def keep_newest(folder, prefix, keep):
-    """Delete all but the `keep` newest `prefix`* checkpoint directories in `folder` (names sort by age)."""
+    """Delete all but the `keep` newest `prefix`* checkpoint directories in `folder`. Newest = last written
+    (then by name), so a fresh run in an old run_dir never deletes its own new checkpoints first."""
     if keep <= 0 or not os.path.isdir(folder):
         return
-    names = sorted(n for n in os.listdir(folder) if n.startswith(prefix) and not n.startswith('.'))
+    names = sorted((n for n in os.listdir(folder) if n.startswith(prefix) and not n.startswith('.')),
+                   key=lambda n: (os.path.getmtime(os.path.join(folder, n)), n))
     for n in names[:-keep]:
         shutil.rmtree(os.path.join(folder, n), ignore_errors=True)
 

@@ -119,10 +119,11 @@ def test_actor_checkpoint_is_the_offline_format(tmp_path):
 
 
 def test_keep_newest_and_train_offline(tmp_path):
-    for u in (0, 100, 200, 300):
+    for k, u in enumerate((0, 100, 200, 300, 50)):  # 50: a fresh run (resume:=false) in an old run_dir
         os.makedirs(tmp_path / ('actor-%08d' % u))
+        os.utime(tmp_path / ('actor-%08d' % u), (1000 + k, 1000 + k))
     keep_newest(str(tmp_path), 'actor-', 2)
-    assert sorted(os.listdir(tmp_path)) == ['actor-00000200', 'actor-00000300']
+    assert sorted(os.listdir(tmp_path)) == ['actor-00000050', 'actor-00000300']
     data = [('/a', tr(i)) for i in range(50)] + [('/a', tr(50, obs_dim=2))]
     final = train_offline(cfg(), data, 30, str(tmp_path / 'run'), log=lambda *a: None)
     m = json.load(open(os.path.join(final, 'manifest.json')))
