@@ -21,6 +21,7 @@ REJECT_REASONS = (
     'missing_odom',         # floating-base model, no odometry with this stamp
     'bad_odom',             # odometry with NaN/Inf or a zero quaternion
     'actor_non_finite',     # the actor produced NaN/Inf (never published)
+    'spec_mismatch',        # the simulator/robot announced command joints or gears this actor cannot drive
 )
 
 
@@ -218,6 +219,25 @@ def checkpoint_problems(manifest, command_joints=None, seen_joints=None):
     return probs
 
 
+def bridge_spec_problems(env_spec_doc, manifest):
+    """Compare a simulator's announced spec (sim_bridge's latched `env_spec`) with the checkpoint's:
+    -> (command_joints the sim expects or None, [problems]). Gear/range differences mean another robot."""
+    probs = []
+    act = manifest['action_spec']
+    sim_act = env_spec_doc.get('action_spec') or {}
+    cj = env_spec_doc.get('command_joints')
+    if cj is not None and sorted(cj) != sorted(act['joints']):
+        probs.append('simulator commands joints %s, checkpoint actuates %s' % (list(cj), act['joints']))
+    if sim_act.get('joints'):
+        gear = dict(zip(sim_act['joints'], sim_act.get('gear') or []))
+        rng = dict(zip(sim_act['joints'], sim_act.get('ctrl_range') or []))
+        for j, g, r in zip(act['joints'], act['gear'], act['ctrl_range']):
+            if j in gear and (gear[j] != g or list(rng.get(j, r)) != list(r)):
+                probs.append('joint %s: simulator gear %s / ctrl range %s, checkpoint %s / %s'
+                             % (j, gear[j], rng.get(j), g, r))
+    return (list(cj) if cj else None), probs
+
+
 class Served:
     """One loaded checkpoint ready to serve: actor, observation builder, effort mapper (swapped as a unit)."""
 
@@ -265,6 +285,7 @@ class PolicyCore:
         self.pending = None       # joint_states waiting for odometry of the same stamp
         self.answered = 0
         self.republished = 0      # same-stamp states not answered twice (the lockstep handshake)
+        self.blocked = None       # reason string: every state gets the safe fallback (spec mismatch)
 
     def swap(self, served):
         """Atomically serve another checkpoint from the next message on (command joints must match)."""
@@ -325,6 +346,8 @@ class PolicyCore:
         # One command per stamp, whatever it is: a rejected state republished with the same stamp (the
         # lockstep handshake) must not inject a second command into the same simulation step.
         self.gate.accept(stamp_ns)
+        if self.blocked:
+            return self._fallback('spec_mismatch', self.blocked)
         if self.max_age_ns and now_ns is not None and now_ns - stamp_ns > self.max_age_ns:
             return self._fallback('stale', 'state is %.3f s old (max_state_age %.3f s)'
                                   % ((now_ns - stamp_ns) / 1e9, self.max_age_ns / 1e9))

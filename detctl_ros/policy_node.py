@@ -8,6 +8,7 @@ cleanup = unload; `autostart` (default true) walks configure -> activate at star
 detctl_ros.policy_logic (pure); this file converts messages at the edge and wires ROS entities.
 """
 import array
+import json
 import os
 import queue
 import signal
@@ -27,8 +28,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from detctl_ros.policy_logic import (REJECT_REASONS, ExplorationNoise, LatencyStats, PolicyCore, RateMeter,
-                                     RejectCounters, Served, Watchdog, checkpoint_problems)
+from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
+                                     RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
+                                     checkpoint_problems)
 from detctl_ros.spin import make_executor, spin
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
@@ -94,6 +96,9 @@ class PolicyNode(LifecycleNode):
                                                      '(e.g. /trainer/new_policy); empty = do not follow'))
         self.declare_parameter('diagnostics_period', 1.0, d('s between /diagnostics messages'))
         self.declare_parameter('log_throttle', 1.0, d('s between repeated log lines of one rejection reason'))
+        self.declare_parameter('env_spec_topic', 'env_spec', d('latched std_msgs/String (JSON) where a sim_bridge '
+                                                               'announces its command joint order and gears; '
+                                                               'checked against the checkpoint ("" = off)'))
         self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
                                                         "'single', 'events' or 'multi' (rclpy executors)"))
 
@@ -119,6 +124,11 @@ class PolicyNode(LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.sub_joints = self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
         self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.sim_command_joints = None  # the order a sim_bridge announced on env_spec (adopted if ours is unset)
+        self.sim_spec = None
+        if self.get_parameter('env_spec_topic').value:
+            self.create_subscription(String, self.get_parameter('env_spec_topic').value, self.on_env_spec,
+                                     ANNOUNCE_QOS)
         follow = self.get_parameter('follow_topic').value
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
@@ -143,8 +153,9 @@ class PolicyNode(LifecycleNode):
         except Exception as e:  # noqa: BLE001 - any load failure is reported, never a crash
             self.get_logger().error('configure failed: %s' % e)
             return TransitionCallbackReturn.FAILURE
+        self._check_sim_spec()
         self.get_logger().info('serving %s (%s, %s) -> %s' % (served.checkpoint_id, served.manifest.get('env_id'),
-                               self.get_parameter('mode').value, served.efforts.command_joints))
+                               self.get_parameter('mode').value, self.core.served.efforts.command_joints))
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -236,7 +247,7 @@ class PolicyNode(LifecycleNode):
 
     # ------------------------------------------------------------------------------------ hot reload
     def _command_joints(self):
-        j = [x for x in self.get_parameter('command_joints').value if x]
+        j = [x for x in self.get_parameter('command_joints').value if x] or self.sim_command_joints
         if not j and self.core is not None:
             j = self.core.served.efforts.command_joints
         return j or None
@@ -267,6 +278,9 @@ class PolicyNode(LifecycleNode):
             try:
                 served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
                                      self.seen_joints, self.explore, self.last_obs)
+                probs = bridge_spec_problems(self.sim_spec, served.manifest)[1] if self.sim_spec else []
+                if probs:
+                    raise ValueError('the simulator cannot be driven by it: ' + '; '.join(probs))
             except Exception as e:  # noqa: BLE001 - a bad checkpoint never replaces the served one
                 self.reload_failures += 1
                 self.last_reload = 'refused %s: %s' % (path, e)
@@ -288,6 +302,7 @@ class PolicyNode(LifecycleNode):
             return
         self.reloads += 1
         self.last_reload = 'ok %s' % served.checkpoint_id
+        self._check_sim_spec()
         self.get_logger().info('hot reload: %s -> %s' % (old, served.checkpoint_id))
 
     def on_set_parameters(self, params):
@@ -325,6 +340,36 @@ class PolicyNode(LifecycleNode):
         if self.core is not None and msg.data:
             self.get_logger().info('trainer announced %s' % msg.data)
             self.request_reload(msg.data, 'announcement')
+
+    def on_env_spec(self, msg):
+        """A sim_bridge says which command order and gears it applies: adopt its order when ours was not
+        set explicitly; any real mismatch blocks the actor (zero effort, logged) rather than drive the
+        wrong joints."""
+        try:
+            doc = json.loads(msg.data)
+        except ValueError as e:
+            self.get_logger().warning('env_spec is not JSON (%s); not checked' % e)
+            return
+        self.sim_spec = doc
+        self._check_sim_spec()
+
+    def _check_sim_spec(self):
+        if self.sim_spec is None or self.core is None:
+            return
+        served = self.core.served
+        cj, probs = bridge_spec_problems(self.sim_spec, served.manifest)
+        explicit = [x for x in self.get_parameter('command_joints').value if x]
+        if cj and not probs and cj != served.efforts.command_joints:
+            if explicit:
+                probs.append('command_joints parameter %s != simulator order %s' % (explicit, cj))
+            else:
+                self.sim_command_joints = cj
+                served.efforts = EffortMapper(served.manifest['action_spec'], cj)
+                self.get_logger().info('commanding in the simulator\'s announced order %s' % cj)
+        self.core.blocked = '; '.join(probs) or None
+        if probs:
+            self.get_logger().error('the simulator cannot be driven by %s: %s -> zero effort'
+                                    % (served.checkpoint_id, self.core.blocked))
 
     # ------------------------------------------------------------------------------------ diagnostics
     def publish_diagnostics(self):

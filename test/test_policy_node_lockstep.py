@@ -67,17 +67,20 @@ def run_lockstep(ckpt, env_id, seed, logs, env_kwargs=None, node_params=None, br
     return policy, bridge, probe
 
 
-@pytest.mark.parametrize('env_id,kwargs,exact', [
-    ('InvertedPendulum-v5', {}, True),
-    ('Hopper-v5', {}, True),
-    ('Ant-v5', {'include_cfrc_ext_in_observation': False}, False),  # floating base: odom
+@pytest.mark.parametrize('env_id,kwargs,exact,bridge_joints', [
+    ('InvertedPendulum-v5', {}, True, None),
+    # the bridge commands in another order (announced on env_spec): policy_node follows it
+    ('Hopper-v5', {}, True, ['foot_joint', 'thigh_joint', 'leg_joint']),
+    ('Ant-v5', {'include_cfrc_ext_in_observation': False}, False, None),  # floating base: odom
 ])
-def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_path, env_id, kwargs, exact):
+def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_path, env_id, kwargs, exact,
+                                                       bridge_joints):
     extra = tuple(x for k, v in kwargs.items() for x in ('--set', 'env_kwargs.%s=%s' % (k, json.dumps(v))))
     ckpt = ckpt_for(tmp_path_factory, env_id, extra=extra)
     seed = 7
     want_ret, want_len = detctl_eval(ckpt, seed)
-    policy, bridge, probe = run_lockstep(ckpt, env_id, seed, str(tmp_path), kwargs)
+    policy, bridge, probe = run_lockstep(ckpt, env_id, seed, str(tmp_path), kwargs,
+                                         bridge_params={'joints': bridge_joints} if bridge_joints else None)
     try:
         assert probe.spin_until(lambda: probe.episodes or not bridge.alive(), 120), bridge.text() + policy.text()
         assert probe.episodes, bridge.text() + policy.text()
@@ -89,6 +92,8 @@ def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_pat
         else:
             assert abs(ep['return'] - want_ret) <= 1e-9 * max(1.0, abs(want_ret)), (ep['return'], want_ret)
         assert 'rejected state' not in policy.text()
+        if bridge_joints:
+            assert "commanding in the simulator's announced order %s" % bridge_joints in policy.text()
     finally:
         bridge.stop()
         policy.stop()

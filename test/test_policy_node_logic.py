@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
-                                     RejectCounters, Served, StampGate, Watchdog, checkpoint_problems)
+                                     RejectCounters, Served, StampGate, Watchdog, bridge_spec_problems,
+                                     checkpoint_problems)
 from policies.actor import DeterministicActor
 from policies.envs import applied_action
 from policies.networks import Actor, actor_spec
@@ -243,3 +244,21 @@ def test_checkpoint_problems(hopper):
     full_ant = S.env_spec('Ant-v5')  # contact forces are not on any topic
     assert 'not observable' in checkpoint_problems({**m, **full_ant, 'networks': {}})[0]
     assert checkpoint_problems({**m, 'action_spec': {'low': [-1], 'high': [1], 'joints': None}})
+
+
+def test_simulator_spec_check(hopper):
+    m = hopper.manifest
+    doc = {'command_joints': ['foot_joint', 'leg_joint', 'thigh_joint'], 'action_spec': m['action_spec']}
+    assert bridge_spec_problems(doc, m) == (['foot_joint', 'leg_joint', 'thigh_joint'], [])
+    other = dict(m['action_spec'], gear=[200.0, 200.0, 100.0])
+    cj, probs = bridge_spec_problems({'action_spec': other}, m)
+    assert cj is None and 'foot_joint' in probs[0] and 'gear' in probs[0]
+    assert bridge_spec_problems({'command_joints': ['slider']}, m)[1]
+    # a blocked core answers every state safely
+    env = gym.make('Hopper-v5')
+    env.reset(seed=0)
+    names, pos, vel, _ = ros_view(env)
+    core = PolicyCore(Served(hopper, 'h'))
+    core.blocked = probs[0]
+    d = core.on_joint_state(SEC, names, pos, vel)
+    assert d.reason == 'spec_mismatch' and not d.effort.any()
