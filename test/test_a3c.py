@@ -89,3 +89,20 @@ def test_a3c_learns_cartpole_two_workers(tmp_path):
     rets = evaluate(policy, make_eval_env(m), 5, seed=123)
     assert np.mean(rets) >= 400, rets
     assert os.path.exists(os.path.join(cfg['run_dir'], 'episodes.csv'))
+
+
+def test_a3c_checkpoint_resumes(tmp_path):
+    from policies.a3c import train
+    from policies.checkpoint import load_checkpoint
+    sets = ['workers=1', 'eval_every=0', 'stop_return=null', 'eval_episodes=1', 'checkpoint_every=1000']
+    cfg = load_config('a3c', 'CartPole-v1', None, sets + ['total_steps=2000'])
+    cfg.update(run_dir=str(tmp_path / 'a'), resume=None, command='pytest', progress=False)
+    first = train(cfg)
+    assert load_manifest(os.path.join(cfg['run_dir'], 'checkpoints', 'latest'))['env_steps'] >= 1000
+    cfg2 = dict(cfg, total_steps=4000, resume=first, run_dir=str(tmp_path / 'b'))
+    second = train(cfg2)
+    m = load_manifest(second)
+    assert m['env_steps'] >= 4000 and m['config']['optimizer'] == 'adam'
+    a, _ = load_checkpoint(first)
+    b, _ = load_checkpoint(second)
+    assert set(a) == set(b) and any(not torch.equal(a[k], b[k]) for k in a)
