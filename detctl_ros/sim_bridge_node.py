@@ -237,11 +237,14 @@ class SimBridgeNode(Node):
             return
         self.published_wall = now
         self.timeout_warned = False
-        if self.pub_clock is not None:
+        # no reader matched (volatile QoS): nobody could receive it, so skip the serialisation
+        if self.pub_clock is not None and self.pub_clock.get_subscription_count():
             self.msg_clock.clock.sec, self.msg_clock.clock.nanosec = sec, nsec
             self.pub_clock.publish(self.msg_clock)
 
     def publish_transition(self, tr):
+        if not self.pub_transitions.get_subscription_count():
+            return
         transition_msg.pack_into(self.msg_transition, tr['obs'], tr['action'], tr['reward'], tr['next_obs'],
                                  tr['terminated'], tr['truncated'], tr['episode'], tr['step'], tr['index'],
                                  tr['stamp_ns'])

@@ -186,15 +186,14 @@ class Bridge:
         if n != len(self.command_joints):
             return None, 'wrong_length'
         eff = np.asarray(data, dtype=np.float64)
-        if not np.all(np.isfinite(eff)):
-            return None, 'non_finite'
-        if np.any(np.abs(eff) > self.absurd_limit):
-            return None, 'absurd_magnitude'
+        if not (np.abs(eff) <= self.absurd_limit).all():  # one test for the common path: NaN fails <= too
+            return None, ('non_finite' if not np.isfinite(eff).all() else 'absurd_magnitude')
         if not self._identity:
             eff = eff[self._perm]
-        ctrl = self.sim.action_map.effort_to_ctrl(eff)
-        if np.any(ctrl != eff / self.sim.action_map.gear):
-            self.counters['commands_clamped'] += 1
+        amap = self.sim.action_map
+        ctrl = amap.effort_to_ctrl(eff)
+        if ((ctrl == amap.ctrl_lo) | (ctrl == amap.ctrl_hi)).any():
+            self.counters['commands_clamped'] += 1  # at a bound: clamped (or exactly on it)
         return ctrl, None
 
     def describe_reject(self, reason, data):
