@@ -33,7 +33,7 @@ from std_srvs.srv import Trigger
 
 from detctl_ros import transition_msg
 from sim_bridge import spec as S
-from sim_bridge.bridge import Bridge, Sim, Throttle
+from sim_bridge.bridge import Bridge, Sim, Throttle, episode_seed
 
 # ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -164,6 +164,7 @@ class SimBridgeNode(Node):
         self.paused = bool(p('start_paused'))
         self.awaiting = False     # lockstep: the current stamp has not been answered yet
         self.ending = None        # lockstep: the next answer ends the episode (reason) instead of stepping
+        self.pending_reset = False  # a reset was asked for (service / lockstep timeout) and is not done yet
         self.held = None          # lockstep: answer kept while paused; realtime: latest command (ZOH)
         self.held_wall = -1e18
         self.published_wall = 0.0  # wall time of the current stamp's first publish
@@ -274,8 +275,6 @@ class SimBridgeNode(Node):
         self.bridge.start_episode()
         self.publish_state()
         self.awaiting = True
-
-    pending_reset = False
 
     def apply(self, ctrl):
         """Lockstep: the answer to the current stamp. Steps once, or ends the episode if that is due."""
@@ -504,9 +503,12 @@ class SimBridgeNode(Node):
                 self.pending_reset = True
                 self.next_episode()
         response.success = True
-        nxt = b.episode + (1 if self.pending_reset else 0)
-        response.message = (f'episode {nxt} (seed {b.current_seed if not self.pending_reset else "on next answer"})'
-                            if self.pending_reset else f'episode {b.episode} seed {b.current_seed}')
+        if self.pending_reset:
+            nxt = b.episode + 1
+            response.message = (f'episode {nxt} (seed {episode_seed(b.seed, nxt)}) starts once the current '
+                                'state is answered')
+        else:
+            response.message = f'episode {b.episode} started (seed {b.current_seed})'
         return response
 
     def on_pause(self, request, response):
