@@ -143,8 +143,8 @@ class PolicyNode(LifecycleNode):
         if not path:
             self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir>')
             return TransitionCallbackReturn.FAILURE
-        self.explore = self._make_explore(path)
         try:
+            self.explore = self._make_explore(path)
             served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
                                  None, self.explore)
             self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
