@@ -186,20 +186,22 @@ def _gym_elements(env):
             skip = 0
         vel = [_with(e, clip=list(clip)) for e in qv] if clip else qv
         els = qp[skip:] + vel
-        if cls == 'AntEnv' and u._include_cfrc_ext_in_observation:
+        # v5 attribute names; v4 envs (where they differ) get their v4 meaning through getattr defaults
+        flag = lambda name, default=True: bool(getattr(u, name, default))  # noqa: E731
+        if cls == 'AntEnv' and flag('_include_cfrc_ext_in_observation', flag('_use_contact_forces', False)):
             lo, hi = u._contact_force_range
             els += [_with(e, clip=[lo, hi]) for e in _body_rows(m, 'cfrc_ext', 6)]
         if cls in ('HumanoidEnv', 'HumanoidStandupEnv'):
-            if u._include_cinert_in_observation:
+            if flag('_include_cinert_in_observation'):
                 els += _body_rows(m, 'cinert', 10)
-            if u._include_cvel_in_observation:
+            if flag('_include_cvel_in_observation'):
                 els += _body_rows(m, 'cvel', 6)
-            if u._include_qfrc_actuator_in_observation:
+            if flag('_include_qfrc_actuator_in_observation'):
                 # qfrc_actuator of the 1-DoF joints is what joint_states' effort carries.
                 els += [{'source': 'joint_states', 'joint': e['joint'], 'field': 'effort'}
                         if e['source'] == 'joint_states' else _with(e, name='qfrc_actuator')
                         for e in qv[6:]]
-            if u._include_cfrc_ext_in_observation:
+            if flag('_include_cfrc_ext_in_observation'):
                 els += _body_rows(m, 'cfrc_ext', 6)
         return els
     if cls == 'InvertedDoublePendulumEnv':
@@ -213,7 +215,7 @@ def _gym_elements(env):
     if cls == 'PusherEnv':
         return (qp[:7] + qv[:7] + _extra('com[tips_arm]', 3) + _extra('com[object]', 3)
                 + _extra('com[goal]', 3))
-    raise SpecError(f'no observation layout known for {cls}; add it to sim_bridge/spec.py')
+    return None  # layout unknown
 
 
 def _finish_obs_spec(elements, dim_expected=None):
@@ -236,7 +238,17 @@ def default_observation_elements(model):
 def env_spec_from_env(env):
     """Spec for a live Gymnasium MuJoCo env (wrapped or not)."""
     u = env.unwrapped
-    obs_spec = _finish_obs_spec(_gym_elements(env), int(np.prod(env.observation_space.shape)))
+    dim = int(np.prod(env.observation_space.shape))
+    elements = _gym_elements(env)
+    if elements is not None and len(elements) != dim:
+        elements = None  # e.g. a v4 env whose extras differ from v5's: better unknown than wrong
+    if elements is None:
+        # an env whose layout this file does not know: the bridge still runs (its transitions carry the
+        # env's own observation), but nothing can be rebuilt from topics; say so instead of guessing
+        obs_spec = _finish_obs_spec([{'source': 'extra', 'name': f'obs[{i}]'} for i in range(dim)], dim)
+        obs_spec['layout'] = f'unknown ({type(u).__name__})'
+    else:
+        obs_spec = _finish_obs_spec(elements, dim)
     return {'observation_spec': obs_spec, 'action_spec': action_spec_from_model(u.model, env.action_space)}
 
 

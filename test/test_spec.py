@@ -206,3 +206,10 @@ def test_model_file_spec_and_errors(tmp_path):
     bad.write_text('<mujoco><worldbody><body><joint type="hinge"/></worldbody>')
     with pytest.raises(S.SpecError, match='does not parse'):
         S.env_spec(str(bad))
+
+
+def test_unknown_layout_is_marked_not_guessed():
+    # Humanoid-v4's extras differ from v5's: the spec says "unknown" rather than describing it wrongly
+    o = S.env_spec('Humanoid-v4', {})['observation_spec']
+    assert o['dim'] == 376 and not o['ros_observable'] and o['layout'].startswith('unknown')
+    assert S.env_spec('Ant-v4', {})['observation_spec']['ros_observable']  # v4 Ant: qpos/qvel only
