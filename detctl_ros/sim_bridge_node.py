@@ -315,8 +315,8 @@ class SimBridgeNode(Node):
                 f'[{self.bridge.counters[reason]} so far{f", {more} not logged" if more else ""}]')
 
     def _drain(self):
-        """(msg, info) of the commands already queued behind the one being handled. In lockstep they were
-        sent for the same state (a burst): take them now, before the next state goes out."""
+        """(msg, info) of the commands queued behind the one being applied. In lockstep they were sent for
+        the same state (a burst): take them before the next state goes out, so none answers it."""
         out = []
         with self.sub_cmd.handle:
             while True:
@@ -335,43 +335,38 @@ class SimBridgeNode(Node):
         return 0 < src < self.state_pub_ns - self.stale_tolerance_ns
 
     def on_command(self, msg, info):
-        pending = [(msg, info)] + self._drain() if self.mode == 'lockstep' else [(msg, info)]
-        c = self.bridge.counters
-        applied = False
-        for m, inf in pending:
-            c['commands_received'] += 1
-            data = m.data
-            if not self.started:
-                self.reject('before_first_state', data)
-                continue
-            if self.mode == 'realtime':
-                ctrl, reason = self.bridge.check_command(data)
-                if reason:
-                    self.reject(reason, data)
-                    continue
-                self.cmd_since_tick += 1
-                if self.cmd_since_tick > 1:
-                    self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
-                self.held, self.held_wall = ctrl, time.monotonic()
-                continue
-            if applied or self._stale(inf):
-                self.reject('burst', data)  # sent for a state already answered, not for the current one
-                continue
-            if not self.awaiting:
-                if self.paused and self.held is not None:
-                    self.reject('while_paused_extra', data)
-                else:
-                    self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', data)
-                continue
+        self.bridge.counters['commands_received'] += 1
+        data = msg.data
+        if not self.started:
+            self.reject('before_first_state', data)
+            return
+        if self.mode == 'realtime':
             ctrl, reason = self.bridge.check_command(data)
             if reason:
-                self.reject(reason, data)  # keep waiting for a good answer to this state
-                continue
-            if self.paused:
-                self.held, self.awaiting = ctrl, False  # applied on resume
-                continue
-            self.apply(ctrl)
-            applied = True
+                self.reject(reason, data)
+                return
+            self.cmd_since_tick += 1
+            if self.cmd_since_tick > 1:
+                self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
+            self.held, self.held_wall = ctrl, time.monotonic()
+            return
+        if self._stale(info):
+            self.reject('burst', data)  # written before the current state existed: not its answer
+            return
+        if not self.awaiting:
+            if self.paused and self.held is not None:
+                self.reject('while_paused_extra', data)
+            else:
+                self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', data)
+            return
+        ctrl, reason = self.bridge.check_command(data)
+        if reason:
+            self.reject(reason, data)  # keep waiting for a good answer to this state
+            return
+        if self.paused:
+            self.held, self.awaiting = ctrl, False  # applied on resume
+            return
+        self.apply(ctrl)  # steps; commands queued meanwhile are refused before the next state goes out
 
     # ------------------------------------------------------------------------------------ timers
     def on_republish_tick(self):
