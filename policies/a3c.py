@@ -70,7 +70,8 @@ def shared_optimizer(params, cfg):
                                   foreach=False)
         keys = ('square_avg',)
     else:
-        raise ValueError('optimizer must be adam or rmsprop, got %r' % cfg['optimizer'])
+        from policies.config import ConfigError
+        raise ConfigError('optimizer must be adam or rmsprop, got %r' % cfg['optimizer'])
     for p in params:
         st = opt.state[p]
         st['step'] = torch.zeros(()).share_memory_()

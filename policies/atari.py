@@ -166,7 +166,8 @@ def default_preprocessing(env_id, cfg):
         return None
     obs_type = cfg.get('obs_type', 'pixels')
     if obs_type not in ('pixels', 'ram'):
-        raise ValueError('obs_type must be "pixels" or "ram", got %r' % obs_type)
+        from policies.config import ConfigError
+        raise ConfigError('obs_type must be "pixels" or "ram", got %r' % obs_type)
     prep = {
         'kind': 'atari-' + obs_type,
         'noop_max': int(cfg.get('noop_max', 30)),

@@ -25,6 +25,7 @@ import torch.nn.functional as F
 from policies import atari
 from policies import checkpoint as ckpt
 from policies.buffers import ReplayBuffer
+from policies.config import ConfigError
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
@@ -57,7 +58,7 @@ def epsilon_at(cfg, step, games):
         return linear_schedule(cfg['eps_start'], cfg['eps_end'], cfg['eps_episodes'], games)
     if cfg['eps_schedule'] == 'steps':
         return linear_schedule(cfg['eps_start'], cfg['eps_end'], cfg['eps_fraction'] * cfg['total_steps'], step)
-    raise ValueError('eps_schedule must be "steps" or "episodes", got %r' % cfg['eps_schedule'])
+    raise ConfigError('eps_schedule must be "steps" or "episodes", got %r' % cfg['eps_schedule'])
 
 
 class DQN:
@@ -254,6 +255,9 @@ def _evaluate(agent, cfg, eval_env, n_actions, step):
 def train(cfg):
     """Offline training loop. Checkpoints land at game boundaries; a resumed run starts a fresh game."""
     torch.set_num_threads(int(cfg.get('threads', 1)))
+    if cfg['loss'] not in ('huber', 'mse'):
+        raise ConfigError('loss must be "huber" or "mse", got %r' % cfg['loss'])
+    epsilon_at(cfg, 0, 0)  # validates the schedule before any env is built
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
     kind = obs_kind(cfg)

@@ -108,3 +108,13 @@ def test_a3c_runs_on_pong_pixels(tmp_path):
     assert m['preprocessing']['kind'] == 'atari-pixels'
     r = _detctl('eval', os.path.join(run, 'final'), '--episodes', '1', '--max-steps', '50', '--json')
     assert json.loads(r.stdout.strip().splitlines()[-1])['lengths'] == [50]
+
+
+@pytest.mark.parametrize('algo, env_id, bad, message', [
+    ('dqn', 'PongNoFrameskip-v4', 'obs_type=rgb', 'obs_type must be "pixels" or "ram"'),
+    ('a3c', 'CartPole-v1', 'optimizer=sgd', 'optimizer must be adam or rmsprop'),
+])
+def test_bad_config_is_a_clear_error_not_a_traceback(algo, env_id, bad, message, tmp_path):
+    r = subprocess.run([os.path.join(BIN, 'detctl'), 'train', '--algo', algo, '--env', env_id, '--set', bad,
+                        '--run-dir', str(tmp_path / 'x'), '--no-progress'], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and message in r.stderr and 'Traceback' not in r.stderr, r.stderr[-2000:]
