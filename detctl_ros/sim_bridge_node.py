@@ -167,9 +167,8 @@ class SimBridgeNode(Node):
         self.pending_reset = False  # a reset was asked for (service / lockstep timeout) and is not done yet
         self.held = None          # lockstep: answer kept while paused; realtime: latest command (ZOH)
         self.held_wall = -1e18
-        self.published_wall = 0.0  # wall time of the current stamp's first publish
+        self.published_wall = 0.0  # wall time of the current stamp's first publish (or last timeout)
         self.last_publish_wall = 0.0
-        self.timeout_warned = False
         self.cmd_since_tick = 0
         self.rt_next = None       # realtime: wall-clock time the next step is due
         # realtime: monotonic time of each step over the last 2 s, for the real-time factor
@@ -237,7 +236,6 @@ class SimBridgeNode(Node):
             self.bridge.counters['republished'] += 1
             return
         self.published_wall = now
-        self.timeout_warned = False
         # no reader matched (volatile QoS): nobody could receive it, so skip the serialisation
         if self.pub_clock is not None and self.pub_clock.get_subscription_count():
             self.msg_clock.clock.sec, self.msg_clock.clock.nanosec = sec, nsec
@@ -375,9 +373,9 @@ class SimBridgeNode(Node):
         now = time.monotonic()
         if self.awaiting and now - self.last_publish_wall >= 0.5 * self.republish_period:
             self.publish_state(republish=True)
-        if not self.awaiting or now - self.published_wall < self.lockstep_timeout or self.timeout_warned:
+        if not self.awaiting or now - self.published_wall < self.lockstep_timeout:
             return
-        self.timeout_warned = True
+        self.published_wall = now  # counted again (and warned, throttled) every lockstep_timeout of waiting
         c = self.bridge.counters
         c['lockstep_timeouts'] += 1
         if self.ending is not None:
@@ -387,7 +385,8 @@ class SimBridgeNode(Node):
             return
         if self.throttle.ready('lockstep_timeout'):
             self.get_logger().warn(
-                f'lockstep: no command for {self.lockstep_timeout:g}s at episode {self.bridge.episode} step '
+                f'lockstep: no command for {(time.time_ns() - self.state_pub_ns) * 1e-9:.1f}s (lockstep_timeout '
+                f'{self.lockstep_timeout:g}s) at episode {self.bridge.episode} step '
                 f'{self.bridge.step_in_episode}; {"truncating" if self.on_lockstep_timeout == "truncate" else "still waiting"} '
                 f'(republishing the state every {self.republish_period:g}s) [{c["lockstep_timeouts"]} so far]')
         if self.on_lockstep_timeout == 'truncate' and self.bridge.step_in_episode > 0:
