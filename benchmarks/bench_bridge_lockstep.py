@@ -5,6 +5,10 @@ follows) and times state -> next state. Prints lockstep steps/s and round-trip p
 trip is (command published -> next state received) as seen by the responder.
 
     .venv/bin/python benchmarks/bench_bridge_lockstep.py --env Hopper-v5 --steps 5000
+    .venv/bin/python benchmarks/bench_bridge_lockstep.py --responder-loop waitset   # lightest responder
+
+CPU per step (bridge and responder, from /proc) is printed too: on a shared 2-core machine the wall-clock
+rate mostly measures the other load (the load average is printed with it).
 """
 import argparse
 import json
@@ -59,12 +63,30 @@ def responder(args):
         st['sent'] = time.perf_counter()
         pub.publish(cmd)
 
-    node.create_subscription(JointState, 'joint_states', on_state, qos)
+    sub = node.create_subscription(JointState, 'joint_states', on_state, qos)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    if args.responder_loop == 'waitset':
+        # the same minimal wait as the bridge's lockstep loop: a wait set holding only the subscription
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        ctx = node.context
+        wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, ctx.handle)
+
+        def spin_once():
+            with sub.handle, ctx.handle:
+                wait_set.clear_entities()
+                wait_set.add_subscription(sub.handle)
+                wait_set.wait(100_000_000)
+                got = sub.handle.take_message(sub.msg_type, sub.raw) \
+                    if wait_set.get_ready_entities('subscription') else None
+            if got is not None:
+                on_state(got[0])
+    else:
+        def spin_once():
+            ex.spin_once(timeout_sec=0.1)
     deadline = time.monotonic() + args.timeout
     while st['n'] < args.steps + args.warmup and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.1)
+        spin_once()
         if st['n'] >= args.warmup and st.get('tw') is None:
             st['tw'] = time.perf_counter()
             st['rtt'] = []
@@ -74,7 +96,7 @@ def responder(args):
     n = st['n'] - st.get('n_w', 0)
     cpu_r, cpu_b = time.process_time(), cpu_seconds(args.bridge_pid)
     rtt = np.array(st['rtt']) * 1e6
-    out = {'env': args.env, 'steps': n, 'steps_per_s': n / (t1 - st['tw']) if st.get('tw') else 0.0,
+    out = {'env': args.env, 'responder': args.responder_loop, 'steps': n, 'steps_per_s': n / (t1 - st['tw']) if st.get('tw') else 0.0,
            'rtt_p50_us': float(np.percentile(rtt, 50)) if len(rtt) else None,
            'rtt_p99_us': float(np.percentile(rtt, 99)) if len(rtt) else None,
            'bridge_cpu_us_per_step': (cpu_b - st['cpu_w'][1]) / max(n, 1) * 1e6 if st.get('tw') else None,
@@ -94,6 +116,8 @@ def main():
     ap.add_argument('--responder', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--act-dim', type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument('--bridge-pid', type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument('--responder-loop', choices=['executor', 'waitset'], default='executor',
+                    help="responder: a plain rclpy node spun by SingleThreadedExecutor, or a bare wait set")
     ap.add_argument('--profile', default='', help='write a cProfile of the bridge process to this file')
     args = ap.parse_args()
     if args.responder:
@@ -108,7 +132,8 @@ def main():
     try:
         r = subprocess.run([sys.executable, __file__, '--responder', '--env', args.env, '--steps', str(args.steps),
                             '--warmup', str(args.warmup), '--timeout', str(args.timeout),
-                            '--act-dim', str(args.act_dim), '--bridge-pid', str(bridge.pid)], cwd=REPO, capture_output=True, text=True,
+                            '--act-dim', str(args.act_dim), '--bridge-pid', str(bridge.pid),
+                            '--responder-loop', args.responder_loop], cwd=REPO, capture_output=True, text=True,
                            timeout=args.timeout + 60)
     finally:
         os.killpg(bridge.pid, signal.SIGINT)
@@ -120,7 +145,7 @@ def main():
         print(r.stdout, r.stderr, file=sys.stderr)
         return 1
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    print(f"sim_bridge lockstep {res['env']} (ROS_DOMAIN_ID={dom}): {res['steps']} steps, "
+    print(f"sim_bridge lockstep {res['env']}, {res['responder']} responder (ROS_DOMAIN_ID={dom}): {res['steps']} steps, "
           f"{res['steps_per_s']:.0f} steps/s, round trip p50 {res['rtt_p50_us']:.0f} us, "
           f"p99 {res['rtt_p99_us']:.0f} us; CPU per step: bridge {res['bridge_cpu_us_per_step']:.0f} us, "
           f"responder {res['responder_cpu_us_per_step']:.0f} us (load average {res['load_average']:.1f})")
