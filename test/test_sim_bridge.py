@@ -99,11 +99,10 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
         if term or trunc:
             # terminal state first, then the next episode's reset state with a later stamp
             reset_stamp = t['stamp_ns'] + dt_ns
-            if reset_stamp in states:
-                assert _first_index(probe.states, t['stamp_ns']) < _first_index(probe.states, reset_stamp)
             episode += 1
             obs, _ = env.reset(seed=episode_seed(seed, episode))
-            if reset_stamp in states:
+            if i + 1 < len(trs):  # (the run may stop right at an episode end)
+                assert _first_index(probe.states, t['stamp_ns']) < _first_index(probe.states, reset_stamp)
                 assert builder.build(*joint_arrays(states[reset_stamp])[:3]).tobytes() == obs.tobytes()
     assert episode >= 2, 'the sequence should cross episode boundaries'
     assert sum(1 for kind, _, _ in log if kind == 'terminal') == episode
