@@ -3,6 +3,7 @@
 The domain is reserved with an fcntl lock on a file in /tmp for the whole session, so parallel test runs
 (CI, developers, benchmarks) never cross-talk. Subprocesses started by tests inherit these variables.
 """
+import ctypes.util
 import os
 import sys
 
@@ -12,7 +13,10 @@ from detctl_ros.ros_env import isolate_dds
 
 isolate_dds()  # LOCALHOST discovery + a domain reserved (fcntl lock) for this whole session
 os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
-os.environ.setdefault('MUJOCO_GL', 'osmesa')
+# Offscreen rendering (video tests) through OSMesa, but only where libosmesa6 is present: with MUJOCO_GL=osmesa
+# and no library, `import mujoco` itself fails.
+if ctypes.util.find_library('OSMesa'):
+    os.environ.setdefault('MUJOCO_GL', 'osmesa')
 os.environ.setdefault('PYTHONUNBUFFERED', '1')
 
 
