@@ -60,8 +60,9 @@ def cmd_train(args):
         manifest = load_manifest(args.resume)
         if manifest['algo'] != args.algo:
             raise SystemExit('--resume %s holds a %s checkpoint, not %s' % (args.resume, manifest['algo'], args.algo))
-        cfg = apply_sets(manifest['config'], args.set)
         env = manifest['env_id']
+        # The checkpoint's own settings win; keys added to detctl since it was written take today's defaults.
+        cfg = apply_sets(merge(load_config(args.algo, env), manifest['config']), args.set)
         if args.env and args.env != env:
             raise SystemExit('--resume %s was trained on %s, not %s' % (args.resume, env, args.env))
     else:
