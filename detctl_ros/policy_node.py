@@ -11,7 +11,6 @@ import array
 import json
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -23,7 +22,6 @@ from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -31,7 +29,7 @@ from std_srvs.srv import Trigger
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
                                      RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
-from detctl_ros.spin import make_executor, spin
+from detctl_ros.spin import init_with_stop_flag, make_executor, spin
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -415,11 +413,7 @@ class PolicyNode(LifecycleNode):
 def main(args=None):
     # Our own SIGINT/SIGTERM handling: rclpy's default handler shuts the context down before we could
     # publish the final zero-effort command.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = []
-    handler = lambda signum, frame: stop.append(signum)  # noqa: E731
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    stop = init_with_stop_flag(args)
     import torch
     torch.set_num_threads(1)  # deterministic, and the control loop must not fight torch's thread pool
     node = PolicyNode()

@@ -9,11 +9,26 @@ changes) whenever no message came for `idle_s`, and at least every `busy_s` whil
 (sim_bridge_node.spin_lockstep does the same for the bridge's command subscription.)
 """
 import contextlib
+import signal
 import time
 
+import rclpy
 from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 EXECUTORS = ('waitset', 'single', 'events', 'multi')
+
+
+def init_with_stop_flag(args=None):
+    """rclpy.init without rclpy's signal handlers; SIGINT/SIGTERM append to the returned list instead.
+
+    Why: rclpy's handler shuts the context down at once, before a node could publish its last zero-effort
+    command or persist its state; nodes poll the list and clean up with the context still alive."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
+    return stop
 
 
 def make_executor(kind, context=None):

@@ -15,7 +15,6 @@ recent returns, losses, rejections. All learning logic is in policies/online.py 
 import collections
 import json
 import os
-import signal
 import sys
 import threading
 import time
@@ -25,10 +24,10 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64MultiArray, String
 
 from detctl_ros import transition_msg
+from detctl_ros.spin import init_with_stop_flag
 from detctl_ros.policy_logic import RateMeter, RejectCounters
 
 # Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
@@ -305,11 +304,7 @@ class TrainerNode(Node):
 
 def main(args=None):
     # Our own SIGINT/SIGTERM handling: persist the learner before the context goes away.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = []
-    handler = lambda signum, frame: stop.append(signum)  # noqa: E731
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
+    stop = init_with_stop_flag(args)
     try:
         node = TrainerNode()
     except Exception as e:  # noqa: BLE001 - bad parameters / config / resume state: clear error, exit 2
