@@ -442,7 +442,6 @@ class SimBridgeNode(Node):
                 break
 
     def publish_diagnostics(self):
-        now = time.monotonic()
         # real-time factor = sim time stepped / wall time, over the steps of the last 2 s (measured at
         # the steps, so a late diagnostics callback does not distort it) and since stepping (re)started
         steps = self.rt_steps

@@ -22,8 +22,8 @@ import torch.multiprocessing as mp
 
 from policies import atari
 from policies import checkpoint as ckpt
-from policies.dqn import (json_tensor, load_optimizer_state, make_eval_env as _dqn_eval_env, make_train_env,
-                          obs_kind, observation_spec, optimizer_state, tensor_json)
+from policies.dqn import (load_optimizer_state, make_eval_env as _dqn_eval_env, make_train_env, obs_kind,
+                          observation_spec, optimizer_state)
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import build_network

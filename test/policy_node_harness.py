@@ -5,9 +5,7 @@ talks to `policy_node` / `sim_bridge` processes over loopback topics and the sta
 parameter services.
 """
 import os
-import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -23,7 +21,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-BIN = os.path.dirname(sys.executable)
+from node_process import BIN, NodeProcess, ros_params
+
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -48,41 +47,12 @@ def ckpt_for(tmp_path_factory, env_id, seed=0, extra=()):
     return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra))
 
 
-class Proc:
+class Proc(NodeProcess):
     """A node executable as a subprocess; its log goes to a file the test can read."""
 
     def __init__(self, exe, params=None, log_dir='/tmp', name=None, ros_args=()):
-        self.name = name or exe
-        self.log_path = os.path.join(log_dir, '%s-%d.log' % (self.name, time.monotonic_ns()))
-        self.log = open(self.log_path, 'w')
-        cmd = [os.path.join(BIN, exe), '--ros-args', *ros_args]
-        for k, v in (params or {}).items():
-            if isinstance(v, bool):
-                v = 'true' if v else 'false'
-            elif isinstance(v, (list, tuple)):
-                v = '[' + ','.join(str(x) for x in v) + ']'
-            cmd += ['-p', '%s:=%s' % (k, v)]
-        self.p = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))
-
-    def text(self):
-        if not self.log.closed:
-            self.log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def alive(self):
-        return self.p.poll() is None
-
-    def stop(self, sig=signal.SIGINT, timeout=10):
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
-        self.log.close()
-        return self.p.returncode
+        super().__init__([os.path.join(BIN, exe), '--ros-args', *ros_args, *ros_params(params)], log_dir,
+                         name or exe)
 
 
 class Probe:

@@ -10,10 +10,8 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 
-import numpy as np
 import pytest
 import torch
 from rclpy.qos import QoSProfile, ReliabilityPolicy

@@ -4,62 +4,27 @@ Nothing is mocked: sim_bridge, policy_node, trainer_node and `detctl record` run
 on the test session's DDS domain (conftest.py), and the probe is a real rclpy node reading /diagnostics.
 """
 import os
-import signal
-import subprocess
-import sys
 import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
-BIN = os.path.dirname(sys.executable)
+from node_process import BIN, NodeProcess, ros_params
+
 ENV_ID = 'InvertedPendulum-v5'
 # The reference setting that solves InvertedPendulum offline in ~7.5k steps (hidden 64-64, lr 1e-3, batch 128).
 SMALL = ['hidden=[64,64]', 'batch_size=128', 'actor_lr=0.001', 'critic_lr=0.001', 'learning_starts=1000']
 
 
-class Proc:
+class Proc(NodeProcess):
     """An executable as a subprocess, its output in a log file the test can read."""
 
     def __init__(self, exe, args=(), params=None, ns=None, log_dir='/tmp', name=None):
-        self.name = name or exe
-        self.log_path = os.path.join(str(log_dir), '%s-%d.log' % (self.name, time.monotonic_ns()))
-        self.log = open(self.log_path, 'w')
         cmd = [os.path.join(BIN, exe), *args]
         if params is not None or ns:
-            cmd.append('--ros-args')
-            if ns:
-                cmd += ['-r', '__ns:=%s' % ns]
-            for k, v in (params or {}).items():
-                if isinstance(v, bool):
-                    v = 'true' if v else 'false'
-                elif isinstance(v, (list, tuple)):
-                    v = '[' + ','.join("'%s'" % x if isinstance(x, str) else str(x) for x in v) + ']'
-                cmd += ['-p', '%s:=%s' % (k, v)]
-        self.cmd = cmd
-        self.p = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))
-
-    def text(self):
-        if not self.log.closed:
-            self.log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def alive(self):
-        return self.p.poll() is None
-
-    def stop(self, sig=signal.SIGINT, timeout=20):
-        if self.p.poll() is None:
-            self.p.send_signal(sig)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait(5)
-        if not self.log.closed:
-            self.log.close()
-        return self.p.returncode
+            cmd += ['--ros-args'] + (['-r', '__ns:=%s' % ns] if ns else []) + ros_params(params)
+        super().__init__(cmd, log_dir, name or exe)
 
 
 def bridge(log_dir, ns=None, seed=0):

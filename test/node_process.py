@@ -1,0 +1,50 @@
+"""A node executable run as a real subprocess by the topic-level tests, its output in a log file."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+BIN = os.path.dirname(sys.executable)
+
+
+def ros_params(params):
+    """{'a': 1, 'b': True, 'c': ['x', 2]} -> ['-p', 'a:=1', '-p', 'b:=true', '-p', "c:=['x',2]"]."""
+    out = []
+    for k, v in (params or {}).items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        elif isinstance(v, (list, tuple)):
+            v = '[' + ','.join("'%s'" % x if isinstance(x, str) else str(x) for x in v) + ']'
+        out += ['-p', '%s:=%s' % (k, v)]
+    return out
+
+
+class NodeProcess:
+    def __init__(self, cmd, log_dir='/tmp', name='node'):
+        self.name = name
+        self.cmd = cmd
+        self.log_path = os.path.join(str(log_dir), '%s-%d.log' % (name, time.monotonic_ns()))
+        self.log = open(self.log_path, 'w')
+        self.p = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))
+
+    def text(self):
+        if not self.log.closed:
+            self.log.flush()
+        with open(self.log_path) as f:
+            return f.read()
+
+    def alive(self):
+        return self.p.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout=20):
+        if self.p.poll() is None:
+            self.p.send_signal(sig)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.p.kill()
+                self.p.wait(5)
+        if not self.log.closed:
+            self.log.close()
+        return self.p.returncode
