@@ -12,6 +12,7 @@ Flags (see policies/configs/{ddpg,td3}/default.yaml):
 import copy
 import json
 import os
+import sys
 import time
 
 import numpy as np
@@ -309,6 +310,9 @@ def train(cfg, on_step=None):
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)
     agent = DDPG(obs_dim, act_dim, low, high, cfg)
+    print('[detctl] %s update: %s (fast_path=%s; off = plain autograd)' % (
+        cfg['algo'], {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[
+            agent.fast_path], cfg.get('fast_path', 'off')), file=sys.stderr)
     buffer = ReplayBuffer(min(cfg['buffer_size'], cfg['total_steps']), obs_dim, act_dim, seed=seed + 1)
     step, episode = 0, 0
     obs, _ = env.reset(seed=seed)
