@@ -40,6 +40,8 @@ def offline_returns(checkpoint, seeds):
     from policies.evaluate import run_episode
     from policies.registry import algo_module
     from policies.checkpoint import load_manifest
+    import torch
+    torch.set_num_threads(1)  # as policy_node and `detctl eval`: batch-1 matmuls round by thread count
     manifest = load_manifest(checkpoint)
     module = algo_module(manifest['algo'])
     policy = module.load_policy(checkpoint)

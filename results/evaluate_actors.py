@@ -29,6 +29,8 @@ def main():
     from policies.evaluate import evaluate
     from policies.registry import algo_module
     from policies.checkpoint import load_manifest
+    import torch
+    torch.set_num_threads(1)  # as policy_node and `detctl eval`: batch-1 matmuls round by thread count
     root = os.path.join(HERE, 'actors')
     envs = args.envs or sorted(d for d in os.listdir(root) if os.path.isdir(os.path.join(root, d)))
     for env_id in envs:
