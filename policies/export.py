@@ -5,12 +5,13 @@ hash does not match the checkpoint next to it, so a stale export can never be se
 onnxruntime runs single-threaded with sequential execution (deterministic for a given build); its outputs
 agree with the torch actor within float32 rounding, which `export` measures and prints.
 """
+import io
 import os
-import tempfile
 
 import numpy as np
 
 from policies import checkpoint as ckpt
+from policies.checkpoint import write_bytes_atomic
 
 ONNX_NAME = 'actor.onnx'
 OPSET = 17
@@ -24,32 +25,23 @@ def export_onnx(checkpoint, out=None):
     manifest = actor.manifest
     out = out or os.path.join(checkpoint, ONNX_NAME)
     dummy = torch.zeros(1, actor.obs_dim, dtype=torch.float32)
-    d = os.path.dirname(os.path.abspath(out))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix='.tmp-', suffix='.onnx')
-    os.close(fd)
-    try:
-        # The TorchScript exporter needs no extra packages and maps Linear/ReLU/Tanh one to one.
-        import warnings
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore', DeprecationWarning)
-            torch.onnx.export(actor.network, (dummy,), tmp, dynamo=False, opset_version=OPSET,
-                              input_names=['obs'], output_names=['action'],
-                              dynamic_axes={'obs': {0: 'batch'}, 'action': {0: 'batch'}})
-        import onnx
-        model = onnx.load(tmp)
-        meta = {'detctl.weights_sha256': manifest['weights_sha256'], 'detctl.env_id': str(manifest.get('env_id')),
-                'detctl.algo': str(manifest.get('algo')), 'detctl.obs_dim': str(actor.obs_dim)}
-        for k, v in meta.items():
-            p = model.metadata_props.add()
-            p.key, p.value = k, v
-        onnx.checker.check_model(model)
-        onnx.save(model, tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    # The TorchScript exporter needs no extra packages and maps Linear/ReLU/Tanh one to one.
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', DeprecationWarning)
+        torch.onnx.export(actor.network, (dummy,), buf, dynamo=False, opset_version=OPSET,
+                          input_names=['obs'], output_names=['action'],
+                          dynamic_axes={'obs': {0: 'batch'}, 'action': {0: 'batch'}})
+    import onnx
+    model = onnx.load_from_string(buf.getvalue())
+    meta = {'detctl.weights_sha256': manifest['weights_sha256'], 'detctl.env_id': str(manifest.get('env_id')),
+            'detctl.algo': str(manifest.get('algo')), 'detctl.obs_dim': str(actor.obs_dim)}
+    for k, v in meta.items():
+        p = model.metadata_props.add()
+        p.key, p.value = k, v
+    onnx.checker.check_model(model)
+    write_bytes_atomic(out, model.SerializeToString())
     return out
 
 
