@@ -13,7 +13,6 @@ rate mostly measures the other load (the load average is printed with it).
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -21,7 +20,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from detctl_ros.ros_env import isolate_dds  # noqa: E402
+from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402
 
 
 def cpu_seconds(pid):
@@ -136,11 +135,7 @@ def main():
                             '--responder-loop', args.responder_loop], cwd=REPO, capture_output=True, text=True,
                            timeout=args.timeout + 60)
     finally:
-        os.killpg(bridge.pid, signal.SIGINT)
-        try:
-            bridge.wait(5)
-        except subprocess.TimeoutExpired:
-            os.killpg(bridge.pid, signal.SIGKILL)
+        stop_process_group(bridge)
     if r.returncode or not r.stdout.strip():
         print(r.stdout, r.stderr, file=sys.stderr)
         return 1

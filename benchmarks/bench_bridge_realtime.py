@@ -8,7 +8,6 @@ what it costs with a consumer), then prints the bridge's own /diagnostics figure
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -16,7 +15,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from detctl_ros.ros_env import isolate_dds  # noqa: E402
+from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402
 
 KEYS = ('realtime_factor', 'realtime_factor_total', 'period_overruns', 'steps_dropped', 'tick_late_p50_ms',
         'tick_late_max_ms', 'steps')
@@ -56,11 +55,7 @@ def main():
         while time.monotonic() < end and len(got['diag']) < args.seconds / args.window + 1:
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
-        os.killpg(bridge.pid, signal.SIGINT)
-        try:
-            bridge.wait(5)
-        except subprocess.TimeoutExpired:
-            os.killpg(bridge.pid, signal.SIGKILL)
+        stop_process_group(bridge)
     windows = [d for d in got['diag'] if d['steps'] > 0][1:]  # the first window includes start-up
     for d in windows:
         print(f"real-time factor {d['realtime_factor']:.4f} (overall {d['realtime_factor_total']:.4f}), "

@@ -35,3 +35,14 @@ def isolate_dds(keep_domain: bool = False) -> int:
     if not (keep_domain and os.environ.get('ROS_DOMAIN_ID')):
         os.environ['ROS_DOMAIN_ID'] = str(reserve_domain())
     return int(os.environ['ROS_DOMAIN_ID'])
+
+
+def stop_process_group(proc, timeout=5.0):
+    """SIGINT a child started with start_new_session=True (its whole group), SIGKILL if it does not exit."""
+    import signal
+    import subprocess
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
