@@ -28,10 +28,6 @@ class ReplayBuffer:
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def add_batch(self, obs, act, rew, next_obs, terminated):
-        for row in zip(obs, act, rew, next_obs, terminated):
-            self.add(*row)
-
     def sample_indices(self, batch_size):
         return self.rng.integers(0, self.size, size=batch_size)
 

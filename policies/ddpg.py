@@ -18,6 +18,7 @@ import time
 import numpy as np
 import torch
 import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
 
 from policies import checkpoint as ckpt
 from policies.actor import DeterministicActor
@@ -241,8 +242,7 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
     state_tensors = dict(opt_tensors)
     state_tensors.update(_rng_state_arrays(np_rng, env))
     extra = {
-        'train_state.safetensors': lambda p: __import__('safetensors.torch', fromlist=['save_file']).save_file(
-            {k: v.contiguous() for k, v in state_tensors.items()}, p),
+        'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state_tensors.items()}, p),
         'train_state.json': json.dumps({'step': step, 'episode': episode, 'optim': opt_meta,
                                         'critic_updates': agent.critic_updates,
                                         'actor_updates': agent.actor_updates}).encode(),
@@ -270,7 +270,6 @@ def restore(path, agent, buffer=None):
     """Load weights, optimiser state, counters, torch RNG (and replay, if saved) from checkpoint `path`.
 
     Returns (train_state dict, state tensors) so callers can restore their own RNGs / counters."""
-    from safetensors.torch import load_file
     tensors, manifest = ckpt.load_checkpoint(path)
     agent.load_tensors(tensors, path)
     state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())
