@@ -85,14 +85,13 @@ def main(argv=None):
     rclpy.init()
     node = rclpy.create_node('detctl_demo')
     episodes, state_seen, latency, last_cmd = [], {}, [], [None]
+    last_state, answered = [None], set()  # newest stamp seen; stamps whose command was already timed
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
     def on_state(msg):
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         state_seen.setdefault(key, time.perf_counter())
         last_state[0] = key
-
-    last_state = [None]
 
     def on_cmd(msg):
         last_cmd[0] = np.array(msg.data)
@@ -101,7 +100,6 @@ def main(argv=None):
             answered.add(key)
             latency.append(time.perf_counter() - state_seen[key])
 
-    answered = set()
     node.create_subscription(JointState, 'joint_states', on_state, qos)
     node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_cmd, qos)
     node.create_subscription(String, 'episodes', lambda m: episodes.append(json.loads(m.data)), QoSProfile(depth=100))
