@@ -26,6 +26,7 @@ setup(
             'detctl = detctl_ros.cli:main',
             'sim_bridge = detctl_ros.sim_bridge_node:main',
             'policy_node = detctl_ros.policy_node:main',
+            'sim_policy = detctl_ros.sim_policy_node:main',
             'trainer_node = detctl_ros.trainer_node:main',
         ],
     },

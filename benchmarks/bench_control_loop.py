@@ -7,8 +7,13 @@ publishes once per new state: steps/s, and the round trip state(t) -> state(t+1)
 responder, command, physics step, next publish). policy_node's own state-receipt -> command-publish latency
 comes from its /diagnostics. CPU per step of each process is read from /proc.
 
-    .venv/bin/python benchmarks/bench_control_loop.py            # Hopper; waitset + single; 3 x 8 s per variant
+    .venv/bin/python benchmarks/bench_control_loop.py            # Hopper; waitset + composed; 3 x 8 s each
     .venv/bin/python benchmarks/bench_control_loop.py --executors waitset,single,events,multi --seconds 5
+
+Layouts: `waitset`/`single`/`events`/`multi` run sim_bridge and the responder as two processes (the
+responder spinning with that executor); `composed` runs them as one process and one thread (sim_policy for
+the policy, the same composition for the echo), still over real DDS topics, with CPU reported for the
+whole process under "bridge".
 
 Numbers are comparable within one invocation only (this 2-core machine is shared); CPU per step is the
 least load-sensitive of them.
@@ -65,11 +70,30 @@ def echo(args):
     stop = []
     signal.signal(signal.SIGINT, lambda s, f: stop.append(s))
     signal.signal(signal.SIGTERM, lambda s, f: stop.append(s))
-    executor = make_executor(args.executor, node.context)
+    hot = [(sub, on_state)]
+    bridge = None
+    if args.executor == 'composed':  # the bridge in this process too, as sim_policy composes it with the policy
+        from rclpy.parameter import Parameter
+
+        from detctl_ros.sim_bridge_node import SimBridgeNode
+        bridge = SimBridgeNode(parameter_overrides=[Parameter(k, value=v) for k, v in bridge_params(args).items()])
+        hot.insert(0, (bridge.sub_cmd, bridge.on_command, True))
+    kind = 'waitset' if args.executor == 'composed' else args.executor
+    executor = make_executor(kind, node.context)
     executor.add_node(node)
-    spin(node, executor, args.executor, [(sub, on_state)], stop)
+    if bridge is not None:
+        executor.add_node(bridge)
+    spin(node, executor, kind, hot, stop, 0.02, 0.02 if bridge is not None else 0.1)
+    if bridge is not None:
+        bridge.destroy_node()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+def bridge_params(args):
+    # no early termination, so every run steps continuously (resets would cost differently)
+    return {'env': args.env, 'seed': 0, 'mode': 'lockstep', 'max_episode_steps': 100000000,
+            'env_kwargs': '{"terminate_when_unhealthy": false}'}
 
 
 # ------------------------------------------------------------------------------------------ one run
@@ -126,12 +150,21 @@ def run_pair(args, target, executor, ckpt, act_dim, logs):
     import numpy as np
     mon = Monitor()
     log = open(os.path.join(logs, '%s-%s.log' % (target, executor)), 'w')
-    if target == 'policy':
-        cmd = [os.path.join(BIN, 'policy_node'), '--ros-args', '-p', 'checkpoint:=' + ckpt,
-               '-p', 'executor:=' + executor, '-p', 'diagnostics_period:=0.5', '-p', 'watchdog_timeout:=5.0']
+    composed = executor == 'composed'
+    policy_params = {'checkpoint': ckpt, 'diagnostics_period': 0.5, 'watchdog_timeout': 5.0}
+    if target == 'policy' and composed:  # sim_bridge + policy_node in one process (sim_policy)
+        params = os.path.join(logs, 'sim_policy.yaml')
+        with open(params, 'w') as f:  # JSON is YAML; per-node sections because both nodes declare `mode`
+            json.dump({'sim_bridge': {'ros__parameters': bridge_params(args)},
+                       'policy_node': {'ros__parameters': policy_params}}, f)
+        cmd = [os.path.join(BIN, 'sim_policy'), '--ros-args', '--params-file', params, '--log-level', 'warn']
+    elif target == 'policy':
+        cmd = [os.path.join(BIN, 'policy_node'), '--ros-args', '-p', 'executor:=' + executor]
+        for k, v in policy_params.items():
+            cmd += ['-p', '%s:=%s' % (k, v)]
     else:
         cmd = [sys.executable, os.path.abspath(__file__), '--echo', '--act-dim', str(act_dim),
-               '--executor', executor]
+               '--executor', executor, '--env', args.env]
     resp = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     bridge = None
     try:
@@ -139,21 +172,25 @@ def run_pair(args, target, executor, ckpt, act_dim, logs):
         if resp.poll() is not None:
             raise RuntimeError('%s exited: see %s' % (target, log.name))
         mon.spin_for(1.0)  # a policy node activates right after it subscribes
-        bridge = subprocess.Popen(
-            [os.path.join(BIN, 'sim_bridge'), '--ros-args', '-p', 'env:=' + args.env, '-p', 'seed:=0',
-             '-p', 'mode:=lockstep', '-p', 'max_episode_steps:=100000000',
-             # no early termination, so both runs step continuously (resets would cost differently)
-             '-p', 'env_kwargs:=\'{"terminate_when_unhealthy": false}\'', '--log-level', 'warn'],
-            stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+        if not composed:
+            bp = bridge_params(args)
+            bp['env_kwargs'] = "'%s'" % bp['env_kwargs']  # quoted: a YAML string, not a mapping
+            bridge = subprocess.Popen(
+                [os.path.join(BIN, 'sim_bridge'), '--ros-args', '--log-level', 'warn']
+                + sum((['-p', '%s:=%s' % kv] for kv in bp.items()), []),
+                stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
         mon.recording = True
         mon.spin_for(60, until=lambda: len(mon.ticks) > 50)
         mon.spin_for(args.warmup)
         mon.ticks = array.array('d')
-        c0 = (cpu_seconds(bridge.pid), cpu_seconds(resp.pid))
+        # composed: one process; its CPU is reported as the bridge's, the responder's as 0
+        bpid = bridge.pid if bridge is not None else resp.pid
+        rcpu = (lambda: cpu_seconds(resp.pid)) if bridge is not None else (lambda: 0.0)
+        c0 = (cpu_seconds(bpid), rcpu())
         t0 = time.perf_counter()
         mon.spin_for(args.seconds)
         t1 = time.perf_counter()
-        c1 = (cpu_seconds(bridge.pid), cpu_seconds(resp.pid))
+        c1 = (cpu_seconds(bpid), rcpu())
         mon.recording = False
         ticks = np.frombuffer(mon.ticks, dtype=np.float64)
         if ticks.size < 10:
@@ -194,8 +231,10 @@ def main():
     ap.add_argument('--checkpoint', help='actor to serve (default: train a short Hopper 400-300 TD3 run)')
     ap.add_argument('--seconds', type=float, default=8.0, help='measured seconds per run')
     ap.add_argument('--warmup', type=float, default=2.0)
-    ap.add_argument('--executors', default='waitset,single',
-                    help='comma list of: waitset (policy_node default), single, events, multi')
+    ap.add_argument('--executors', default='waitset,composed',
+                    help='comma list of: waitset (policy_node default), single, events, multi (two processes: '
+                         'sim_bridge + the responder), composed (one process: sim_policy, or the echo node '
+                         'composed with the bridge the same way)')
     ap.add_argument('--repeats', type=int, default=3, help='interleaved repeats; medians are reported')
     ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--act-dim', type=int, default=3, help=argparse.SUPPRESS)
@@ -241,19 +280,23 @@ def main():
     print('ratios (policy_node / bare echo, same executor):')
     for ex in executors:
         p, e = med['policy', ex], med['echo', ex]
-        print('  %-8s steps/s %.2f   p50 %.2f   p99 %.2f   CPU/step %.2f   (targets: policy >= 1000 steps/s: %s, '
+        print('  %-8s steps/s %.2f   p50 %.2f   p99 %.2f   loop CPU/step %.2f   (targets: policy >= 1000 steps/s: %s, '
               'p99 <= 1.3x echo: %s)' % (ex, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
                                          p['rtt_p99_us'] / e['rtt_p99_us'],
-                                         p['responder_cpu_us_per_step'] / e['responder_cpu_us_per_step'],
+                                         # whole loop (bridge + responder): composed runs are one process
+                                         (p['bridge_cpu_us_per_step'] + p['responder_cpu_us_per_step'])
+                                         / (e['bridge_cpu_us_per_step'] + e['responder_cpu_us_per_step']),
                                          'yes' if p['steps_per_s'] >= 1000 else 'NO',
                                          'yes' if p['rtt_p99_us'] <= 1.3 * e['rtt_p99_us'] else 'NO'))
-    if 'single' in executors:
-        e = med['echo', 'single']
+    if len(executors) > 1:
+        print('policy_node in each layout vs the bare echo in every other one:')
         for ex in executors:
-            p = med['policy', ex]
-            print('  policy_node[%s] vs bare echo[single]: steps/s %.2f, p50 %.2f, p99 %.2f' % (
-                ex, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
-                p['rtt_p99_us'] / e['rtt_p99_us']))
+            for ee in executors:
+                if ee != ex:
+                    p, e = med['policy', ex], med['echo', ee]
+                    print('  policy[%s] / echo[%s]: steps/s %.2f, p50 %.2f, p99 %.2f' % (
+                        ex, ee, p['steps_per_s'] / e['steps_per_s'], p['rtt_p50_us'] / e['rtt_p50_us'],
+                        p['rtt_p99_us'] / e['rtt_p99_us']))
     results = runs
     print(json.dumps({'env': args.env, 'load_average': os.getloadavg()[0], 'runs': results}))
     return 0

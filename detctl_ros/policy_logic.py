@@ -22,6 +22,7 @@ REJECT_REASONS = (
     'bad_odom',             # odometry with NaN/Inf or a zero quaternion
     'actor_non_finite',     # the actor produced NaN/Inf (never published)
     'spec_mismatch',        # the simulator/robot announced command joints or gears this actor cannot drive
+    'no_checkpoint',        # explore mode started without a checkpoint: no command until one is announced
 )
 
 
@@ -169,23 +170,32 @@ class EffortMapper:
 
 
 class ExplorationNoise:
-    """Gaussian action noise for data collection, the trainer's convention: a + N(0, sigma) * (high-low)/2,
-    clipped to the action box, sigma annealed linearly from sigma_start to sigma_end over anneal_steps."""
+    """Exploration for data collection, the offline trainer's convention (policies/ddpg.py): the first
+    `warmup_steps` actions are uniform in the action box (TD3's random warm-up before learning starts), then
+    a + N(0, sigma) * (high-low)/2, clipped to the box, with sigma annealed linearly from sigma_start to
+    sigma_end over anneal_steps (counted from the first action, warm-up included). One seeded stream."""
 
-    def __init__(self, low, high, sigma_start, sigma_end=None, anneal_steps=0, seed=0):
+    def __init__(self, low, high, sigma_start, sigma_end=None, anneal_steps=0, seed=0, warmup_steps=0):
         self.low = np.asarray(low, dtype=np.float64)
         self.high = np.asarray(high, dtype=np.float64)
         self.half = (self.high - self.low) / 2
         self.sigma_start = float(sigma_start)
         self.sigma_end = float(sigma_start if sigma_end is None else sigma_end)
         self.anneal_steps = int(anneal_steps)
+        self.warmup_steps = int(warmup_steps)
         self.rng = np.random.default_rng(int(seed))
         self.steps = 0
+
+    def warming_up(self):
+        return self.steps < self.warmup_steps
 
     def sigma(self):
         return linear_schedule(self.sigma_start, self.sigma_end, self.anneal_steps, self.steps)
 
     def __call__(self, action):
+        if self.warming_up():
+            self.steps += 1
+            return self.rng.uniform(self.low, self.high)
         s = self.sigma()
         self.steps += 1
         return np.clip(action + self.rng.normal(0.0, s, action.shape) * self.half, self.low, self.high)
@@ -251,6 +261,8 @@ class Served:
         self.explore = explore  # ExplorationNoise or None (deterministic)
 
     def action(self, obs):
+        if self.explore is not None and self.explore.warming_up():
+            return self.explore(None)  # uniform in the box: the actor is not consulted
         a = np.asarray(self.actor.act(obs), dtype=np.float64)
         return self.explore(a) if self.explore is not None else a
 

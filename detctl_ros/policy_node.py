@@ -71,10 +71,12 @@ def load_served(path, backend='torch', command_joints=None, seen_joints=None, ex
 
 class PolicyNode(LifecycleNode):
 
-    def __init__(self):
-        super().__init__('policy_node')
+    def __init__(self, **node_kwargs):
+        super().__init__('policy_node', **node_kwargs)
         d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve (changing it hot-reloads)'))
+        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve (changing it hot-reloads); may '
+                                                   'be empty in explore mode with follow_topic: the first '
+                                                   'announced checkpoint is served'))
         self.declare_parameter('autostart', True, d('configure and activate at start'))
         self.declare_parameter('backend', 'torch', d("'torch' (fp32, one thread) or 'onnx' (onnxruntime)"))
         self.declare_parameter('command_joints', [''], d('command joint order (default: the checkpoint\'s '
@@ -90,6 +92,8 @@ class PolicyNode(LifecycleNode):
         self.declare_parameter('explore_sigma_end', -1.0, d('sigma after annealing (<0: no annealing)'))
         self.declare_parameter('explore_anneal_steps', 0, d('commands over which sigma anneals linearly'))
         self.declare_parameter('explore_seed', 0, d('seed of the exploration noise'))
+        self.declare_parameter('explore_warmup_steps', 0, d('explore: the first N commands are uniform random in '
+                                                            'the action box (TD3 warm-up), then actor + noise'))
         self.declare_parameter('follow_topic', '', d('std_msgs/String topic announcing new checkpoints '
                                                      '(e.g. /trainer/new_policy); empty = do not follow'))
         self.declare_parameter('diagnostics_period', 1.0, d('s between /diagnostics messages'))
@@ -113,6 +117,7 @@ class PolicyNode(LifecycleNode):
         self.seen_joints = None
         self.last_obs = None
         self.explore = None
+        self.awaiting_checkpoint = False  # configured in explore mode without a checkpoint (see on_configure)
         self._loads = queue.Queue()
         self._loader = threading.Thread(target=self._loader_loop, name='checkpoint-loader', daemon=True)
         self._loader.start()
@@ -138,8 +143,20 @@ class PolicyNode(LifecycleNode):
     # ------------------------------------------------------------------------------------ lifecycle
     def on_configure(self, state):
         path = self.get_parameter('checkpoint').value
+        mode = self.get_parameter('mode').value
+        if mode not in ('deterministic', 'explore'):
+            self.get_logger().error("mode must be 'deterministic' or 'explore', got %r" % mode)
+            return TransitionCallbackReturn.FAILURE
+        follow = self.get_parameter('follow_topic').value
+        if not path and mode == 'explore' and follow:
+            # a collector started before its trainer: serve the first announced checkpoint
+            self.awaiting_checkpoint = True
+            self.get_logger().info('explore mode without a checkpoint: waiting for the first one announced on '
+                                   '%s (no commands until then)' % follow)
+            return TransitionCallbackReturn.SUCCESS
         if not path:
-            self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir>')
+            self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir> (or, in explore '
+                                    'mode, -p follow_topic:=<trainer announcements>)')
             return TransitionCallbackReturn.FAILURE
         try:
             self.explore = self._make_explore(path)
@@ -157,7 +174,8 @@ class PolicyNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
-        self.core.reset_inputs()
+        if self.core is not None:
+            self.core.reset_inputs()
         self.watchdog.reset()
         self.active = True
         return super().on_activate(state)
@@ -168,7 +186,7 @@ class PolicyNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state):
-        self.core, self.ready = None, None
+        self.core, self.ready, self.explore, self.awaiting_checkpoint = None, None, None, False
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
@@ -182,11 +200,14 @@ class PolicyNode(LifecycleNode):
         t0 = time.perf_counter()
         self.watchdog.feed(time.monotonic())
         self.input_rate.tick()
+        if self.ready is not None and self.active:  # hot reload: between two commands, never within one
+            self._swap(self.ready)
         core = self.core
         if not self.active or core is None:
+            if self.active and self.awaiting_checkpoint:
+                self._reject('no_checkpoint', 'no checkpoint announced on %s yet'
+                             % self.get_parameter('follow_topic').value, 'no')
             return
-        if self.ready is not None:  # hot reload: between two commands, never within one
-            self._swap(self.ready)
         st = msg.header.stamp
         now_ns = self.get_clock().now().nanoseconds if core.max_age_ns else None
         self.seen_joints = msg.name
@@ -227,15 +248,15 @@ class PolicyNode(LifecycleNode):
             self._publish(self.core.zero())
             self.get_logger().info('zero effort published (%s)' % why)
 
-    def _reject(self, reason, detail):
+    def _reject(self, reason, detail, outcome=None):
         suppressed = self.counters.count(reason, time.monotonic())
         if suppressed is not None:
             more = ' (+%d similar suppressed)' % suppressed if suppressed else ''
             self.get_logger().warning('rejected state [%s]: %s -> %s effort%s' % (
-                reason, detail, self.get_parameter('on_bad_input').value, more))
+                reason, detail, outcome or self.get_parameter('on_bad_input').value, more))
 
     def on_watchdog(self):
-        if self.ready is not None and self.core is not None:
+        if self.ready is not None and (self.core is not None or self.active):
             self._swap(self.ready)  # same thread as the state callback: still between two commands
         if self.active and self.watchdog.check(time.monotonic()):
             self.watchdog_trips += 1
@@ -259,7 +280,8 @@ class PolicyNode(LifecycleNode):
         sigma = self.get_parameter('explore_sigma').value
         return ExplorationNoise(spec['low'], spec['high'], sigma, end if end >= 0 else sigma,
                                 self.get_parameter('explore_anneal_steps').value,
-                                self.get_parameter('explore_seed').value)
+                                self.get_parameter('explore_seed').value,
+                                self.get_parameter('explore_warmup_steps').value)
 
     def request_reload(self, path, why):
         self._loads.put((path, why))
@@ -274,6 +296,8 @@ class PolicyNode(LifecycleNode):
                 if path is None:
                     return
             try:
+                if self.explore is None:  # explore mode started without a checkpoint: the noise is made
+                    self.explore = self._make_explore(path)  # from the first one's action box
                 served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
                                      self.seen_joints, self.explore, self.last_obs)
                 probs = bridge_spec_problems(self.sim_spec, served.manifest)[1] if self.sim_spec else []
@@ -290,6 +314,17 @@ class PolicyNode(LifecycleNode):
     def _swap(self, served):
         if self.ready is served:  # a newer one the loader may have set meanwhile stays for the next turn
             self.ready = None
+        if self.core is None:  # the first checkpoint of an explorer that started without one
+            self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
+                                   self.get_parameter('max_state_age').value,
+                                   self.get_parameter('odom_max_skew').value)
+            self.awaiting_checkpoint = False
+            self.reloads += 1
+            self.last_reload = 'ok %s' % served.checkpoint_id
+            self._check_sim_spec()
+            self.get_logger().info('serving %s, the first announced checkpoint -> %s' % (
+                served.checkpoint_id, served.efforts.command_joints))
+            return
         old = self.core.served.checkpoint_id
         try:
             self.core.swap(served)
@@ -305,7 +340,7 @@ class PolicyNode(LifecycleNode):
 
     def on_set_parameters(self, params):
         for p in params:
-            if p.name == 'checkpoint' and self.core is not None and p.value:
+            if p.name == 'checkpoint' and (self.core is not None or self.awaiting_checkpoint) and p.value:
                 from policies.checkpoint import CheckpointError, load_manifest
                 try:  # quick manifest checks answer the `ros2 param set` at once; weights load in background
                     probs = checkpoint_problems(load_manifest(p.value), self._command_joints(), self.seen_joints)
@@ -326,8 +361,9 @@ class PolicyNode(LifecycleNode):
 
     def on_reload(self, request, response):
         path = self.get_parameter('checkpoint').value
-        if self.core is None:
-            response.success, response.message = False, 'not configured'
+        if self.core is None and not (self.awaiting_checkpoint and path):
+            response.success, response.message = False, 'not configured' if not self.awaiting_checkpoint else \
+                'no checkpoint set yet (waiting for an announcement)'
         else:
             self.request_reload(path, 'service')
             response.success = True
@@ -335,7 +371,7 @@ class PolicyNode(LifecycleNode):
         return response
 
     def on_announcement(self, msg):
-        if self.core is not None and msg.data:
+        if (self.core is not None or self.awaiting_checkpoint) and msg.data:
             self.get_logger().info('trainer announced %s' % msg.data)
             self.request_reload(msg.data, 'announcement')
 
@@ -374,7 +410,9 @@ class PolicyNode(LifecycleNode):
         now = time.monotonic()
         st = DiagnosticStatus(name='%s: policy' % self.get_fully_qualified_name(), hardware_id='detctl_ros')
         served = self.core.served if self.core is not None else None
-        if served is None:
+        if served is None and self.awaiting_checkpoint:
+            st.level, st.message = DiagnosticStatus.WARN, 'waiting for the first announced checkpoint'
+        elif served is None:
             st.level, st.message = DiagnosticStatus.ERROR, 'no checkpoint loaded'
         elif not self.active:
             st.level, st.message = DiagnosticStatus.WARN, 'inactive'
@@ -410,6 +448,31 @@ class PolicyNode(LifecycleNode):
         self._loads.put((None, None))
 
 
+def start(node):
+    """autostart: configure + activate. False when configure failed (a plain `ros2 run` with a bad
+    checkpoint must fail visibly, not idle unconfigured); with autostart:=false the node stays up and
+    waits for a configure transition instead."""
+    if node.get_parameter('autostart').value:
+        if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+            return False
+        node.trigger_activate()
+    return True
+
+
+def hot_subscriptions(node):
+    """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
+    return [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)]
+
+
+def finish(node, stop):
+    """Last words: zero effort (acknowledged by the readers, or 1 s), then the loader thread goes."""
+    if node.active:
+        node.active = False
+        node.publish_zero('signal %s' % (stop[0] if stop else 'exit'))
+        node.pub.wait_for_all_acked(rclpy.duration.Duration(seconds=1.0))
+    node.stop_loader()
+
+
 def main(args=None):
     # Our own SIGINT/SIGTERM handling: rclpy's default handler shuts the context down before we could
     # publish the final zero-effort command.
@@ -420,23 +483,15 @@ def main(args=None):
     kind = node.get_parameter('executor').value
     executor = make_executor(kind)
     executor.add_node(node)
-    if node.get_parameter('autostart').value:
-        if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-            # a plain `ros2 run` with a bad checkpoint must fail visibly, not idle unconfigured
-            # (with autostart:=false the node stays up and waits for a configure transition instead)
-            node.stop_loader()
-            node.destroy_node()
-            rclpy.try_shutdown()
-            return 2
-        node.trigger_activate()
-    try:
-        spin(node, executor, kind, [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)], stop)
-    finally:
-        if node.active:
-            node.active = False
-            node.publish_zero('signal %s' % (stop[0] if stop else 'exit'))
-            node.pub.wait_for_all_acked(rclpy.duration.Duration(seconds=1.0))
+    if not start(node):
         node.stop_loader()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    try:
+        spin(node, executor, kind, hot_subscriptions(node), stop)
+    finally:
+        finish(node, stop)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

@@ -32,6 +32,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from detctl_ros import transition_msg
+from detctl_ros.spin import spin
 from sim_bridge import spec as S
 from sim_bridge.bridge import Bridge, Sim, Throttle, episode_seed
 
@@ -50,8 +51,8 @@ def _arr(values):
 
 class SimBridgeNode(Node):
 
-    def __init__(self):
-        super().__init__('sim_bridge')
+    def __init__(self, **node_kwargs):
+        super().__init__('sim_bridge', **node_kwargs)
         ro = dict(read_only=True)
         self.declare_parameter('env', '', ParameterDescriptor(
             description='Gymnasium MuJoCo env id (e.g. Hopper-v5); exclusive with model', **ro))
@@ -524,46 +525,16 @@ class SimBridgeNode(Node):
         return response
 
 
-def spin_lockstep(node, executor, slow_period=0.02):
+def spin_lockstep(node, executor, stop=(), slow_period=0.02):
     """Lockstep main loop: wake on the command subscription alone, hand everything else to the executor.
 
     Why: rclpy's executor rebuilds a wait set of every entity of the node on each wake (services,
     parameter services, timers, QoS event handlers): ~150 us of CPU per step here, more than the physics.
-    This loop waits on a wait set holding only the command subscription, runs on_command as soon as a
-    command arrives, and gives the executor a turn (services, timers: republish, diagnostics) whenever it
-    is idle or at least every `slow_period` seconds.
+    detctl_ros.spin's wait-set loop waits on the command subscription only, runs on_command (with the
+    message info, for the staleness check) as soon as a command arrives, and gives the executor a turn
+    (services, timers: republish, diagnostics) when idle and at least every `slow_period` seconds.
     """
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    ctx, sub = node.context, node.sub_cmd
-    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, ctx.handle)
-    timeout_ns = int(slow_period * 1e9)
-    try:
-        _lockstep_loop(node, executor, ctx, sub, wait_set, timeout_ns, slow_period)
-    except Exception:
-        if ctx.ok():
-            raise
-        # SIGINT/SIGTERM shut the context down between two waits: a normal exit
-
-
-def _lockstep_loop(node, executor, ctx, sub, wait_set, timeout_ns, slow_period):
-    next_slow = 0.0
-    while ctx.ok():
-        with sub.handle, ctx.handle:
-            wait_set.clear_entities()
-            wait_set.add_subscription(sub.handle)
-            wait_set.wait(timeout_ns)
-            ready = bool(wait_set.get_ready_entities('subscription'))
-            got = sub.handle.take_message(sub.msg_type, sub.raw) if ready else None
-        if got is not None:
-            node.on_command(*got)
-        now = time.monotonic()
-        if got is None:  # idle for slow_period: let the executor drain what is ready
-            for _ in range(5):
-                executor.spin_once(timeout_sec=0)  # one ready callback (a command takes the same path)
-            next_slow = now + slow_period
-        elif now >= next_slow:  # busy stepping: one executor turn per slow_period
-            executor.spin_once(timeout_sec=0)
-            next_slow = now + slow_period
+    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True)], stop, slow_period, slow_period)
 
 
 def main(args=None):

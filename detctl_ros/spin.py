@@ -6,7 +6,7 @@ parameter services, timers, QoS event handlers): on this machine that is ~100-15
 more than the actor's forward pass. The wait-set loop waits on the hot subscriptions alone, runs their
 callbacks as soon as a message is there, and gives the executor a turn (services, timers, parameter
 changes) whenever no message came for `idle_s`, and at least every `busy_s` while messages stream.
-(sim_bridge_node.spin_lockstep does the same for the bridge's command subscription.)
+(sim_bridge_node.spin_lockstep runs the same loop on the bridge's command subscription.)
 """
 import contextlib
 import signal
@@ -45,7 +45,10 @@ def make_executor(kind, context=None):
 def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
     """Run until the context shuts down or `stop` (a list) is non-empty.
 
-    hot: [(subscription, callback)] served directly by the 'waitset' loop (ignored by the other kinds).
+    hot: [(subscription, callback)] or [(subscription, callback, True)] served directly by the 'waitset'
+    loop; with True the callback gets (msg, message_info) instead of msg. The subscriptions may belong to
+    several nodes of one context (sim_policy composes the bridge and the policy this way). Ignored by the
+    other kinds, whose executor serves every entity itself.
     """
     ctx = node.context
     if kind != 'waitset':
@@ -53,6 +56,7 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
             executor.spin_once(timeout_sec=0.1)
         return
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    hot = [(h[0], h[1], len(h) > 2 and bool(h[2])) for h in hot]
     wait_set = _rclpy.WaitSet(len(hot), 0, 0, 0, 0, 0, ctx.handle)
     timeout_ns = int(idle_s * 1e9)
     next_turn = 0.0
@@ -61,24 +65,24 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
         try:
             with contextlib.ExitStack() as held:
                 held.enter_context(ctx.handle)
-                for sub, _ in hot:
+                for sub, _, _ in hot:
                     held.enter_context(sub.handle)
                 wait_set.clear_entities()
-                for sub, _ in hot:
+                for sub, _, _ in hot:
                     wait_set.add_subscription(sub.handle)
                 wait_set.wait(timeout_ns)
                 ready = wait_set.get_ready_entities('subscription')
-                for sub, cb in hot:
+                for sub, cb, with_info in hot:
                     if sub.handle.pointer in ready:
                         m = sub.handle.take_message(sub.msg_type, sub.raw)
                         if m is not None:
-                            got.append((cb, m[0]))
+                            got.append((cb, m if with_info else m[:1]))
         except Exception:  # noqa: BLE001 - the context went down between two waits (signal): normal exit
             if ctx.ok():
                 raise
             return
-        for cb, msg in got:
-            cb(msg)
+        for cb, args in got:
+            cb(*args)
         now = time.monotonic()
         if not got:  # idle: let the executor run whatever is ready (timers, services, parameters)
             for _ in range(5):
@@ -87,4 +91,3 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
         elif now >= next_turn:  # streaming: one executor turn per busy_s keeps services answering
             executor.spin_once(timeout_sec=0)
             next_turn = now + busy_s
-

@@ -9,7 +9,7 @@ import zipfile
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-EXES = ('detctl', 'sim_bridge', 'policy_node', 'trainer_node')
+EXES = ('detctl', 'sim_bridge', 'policy_node', 'sim_policy', 'trainer_node')
 
 
 def _ros2_run(prefix_path, package, exe):

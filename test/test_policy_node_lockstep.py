@@ -150,3 +150,36 @@ def test_hot_reload_mid_episode_no_missed_command_corrupt_refused(tmp_path_facto
     assert switch.startswith('a' * 100) and switch.endswith('b' * 100) and 'ba' not in switch, switch
     log = policy.text()
     assert 'hot reload: final@' in log and 'refused' in log
+
+
+def test_sim_policy_composed_same_return_then_zero_effort_on_sigint(tmp_path_factory, tmp_path):
+    """sim_policy: bridge + policy in one process and thread, still over real topics (a probe in another
+    process sees them): the same episode return as detctl eval, and zero effort on SIGINT."""
+    import signal
+    ckpt = ckpt_for(tmp_path_factory, 'Hopper-v5')
+    seed = 7
+    want_ret, want_len = detctl_eval(ckpt, seed)
+    probe = EpisodeProbe()
+    proc = Proc('sim_policy', {'checkpoint': ckpt, 'env': 'Hopper-v5', 'seed': seed, 'start_paused': True},
+                str(tmp_path))
+    try:
+        probe.wait_for_node()
+        node = probe.node
+        assert probe.spin_until(lambda: node.count_publishers('episodes') and node.count_subscribers(
+            'effort_controller/commands') >= 2 or not proc.alive(), 60), proc.text()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+        probe.spin_for(0.5)
+        assert probe.call(node.create_client(Trigger, '/resume'), Trigger.Request(), 30).success
+        assert probe.spin_until(lambda: probe.episodes or not proc.alive(), 120), proc.text()
+        ep = probe.episodes[0]
+        assert (ep['episode'], ep['seed'], ep['length']) == (0, seed, want_len), (ep, want_len)
+        assert ep['return'] == want_ret, (ep['return'], want_ret)
+        assert probe.commands, 'the commands are on the topic, visible outside the process'
+        proc.p.send_signal(signal.SIGINT)
+        assert proc.p.wait(20) == 0, proc.text()
+        probe.spin_for(0.5)
+        assert not probe.commands[-1][1].any() and 'zero effort published (signal 2)' in proc.text()
+        assert 'rejected state' not in proc.text()
+    finally:
+        probe.close()
+        proc.stop()

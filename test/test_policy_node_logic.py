@@ -233,6 +233,20 @@ def test_exploration_noise_seeded_annealed_clipped():
     assert np.std(np.array(xs)[100:, 1]) == pytest.approx(0.1, rel=0.3)
 
 
+def test_exploration_warmup_is_uniform_in_the_box_then_gaussian():
+    n = ExplorationNoise([-1, -2], [1, 0], 0.1, seed=4, warmup_steps=500)
+    assert n.warming_up()
+    warm = np.array([n(None) for _ in range(500)])  # the actor is not needed during warm-up
+    assert not n.warming_up() and n.steps == 500
+    assert (warm >= [-1, -2]).all() and (warm <= [1, 0]).all()
+    assert warm.mean(0) == pytest.approx([0.0, -1.0], abs=0.1)
+    assert warm.std(0) == pytest.approx([2 / 12 ** 0.5, 2 / 12 ** 0.5], rel=0.1)   # uniform, not N(0, 0.1)
+    after = np.array([n(np.array([0.5, -1.0])) for _ in range(300)])
+    assert after.std(0) == pytest.approx([0.1, 0.1], rel=0.25)
+    rng = np.random.default_rng(4)                                           # one seeded stream, in order
+    assert warm[0].tobytes() == rng.uniform([-1, -2], [1, 0]).tobytes()
+
+
 def test_checkpoint_problems(hopper):
     m = hopper.manifest
     assert checkpoint_problems(m) == []

@@ -156,7 +156,8 @@ def test_bad_reload_refused_old_actor_keeps_serving(served, reference, ckpt, tmp
         f.truncate(1000)
     res = probe.set_param('checkpoint', corrupt)  # manifest is fine: accepted, weights fail in background
     assert res.successful
-    assert probe.spin_until(lambda: probe.diag.get('last_reload', '').startswith('refused'), 10), probe.diag
+    # (the refusal of does-not-exist above is also a 'refused ...' line: wait for this one's)
+    assert probe.spin_until(lambda: probe.diag.get('last_reload', '').startswith('refused ' + corrupt), 10), probe.diag
     assert 'corrupt or truncated' in probe.diag['last_reload']
     assert 'hot reload (parameter) refused' in proc.text()
     assert probe.diag['checkpoint'].startswith('final@')
@@ -224,6 +225,49 @@ def test_explore_mode_seeded_noise_and_follows_announcements(served, reference, 
     finally:
         probe.close()
         proc.stop(signal.SIGKILL)
+
+
+def test_explore_without_checkpoint_serves_the_first_announcement_after_a_uniform_warmup(reference, ckpt, tmp_path):
+    """A collector started before its trainer: no command (counted, logged) until a checkpoint is announced;
+    then explore_warmup_steps uniform actions in the box, then actor + noise, all one seeded stream."""
+    from std_msgs.msg import String
+
+    from detctl_ros.policy_logic import EffortMapper, ExplorationNoise
+    r = reference
+    spec = r['actor'].manifest['action_spec']
+    proc = Proc('policy_node', {'mode': 'explore', 'explore_sigma': 0.2, 'explore_seed': 9, 'explore_warmup_steps': 2,
+                                'follow_topic': '/pn_test0/new_policy', 'diagnostics_period': 0.25,
+                                'log_throttle': 0.2}, str(tmp_path), name='explore0', ros_args=['-r', '__ns:=/explore0'])
+    probe = Probe('probe_explore0', node='/explore0/policy_node', ns='/explore0/')
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+        assert probe.send_state(1 * SEC, r['names'], r['pos'], r['vel'], timeout=0.5) is None
+        assert probe.spin_until(lambda: probe.diag.get('rejected_no_checkpoint', '0') != '0', 10), probe.diag
+        assert probe.diag['_message'] == 'waiting for the first announced checkpoint'
+        assert 'waiting for the first one announced on /pn_test0/new_policy' in proc.text()
+        pub = announce_publisher(probe, '/pn_test0/new_policy')
+        assert probe.spin_until(lambda: pub.get_subscription_count() > 0, 10)
+        pub.publish(String(data=ckpt))
+        assert probe.spin_until(lambda: probe.diag.get('checkpoint_path') == ckpt, 20), (probe.diag, proc.text())
+        noise = ExplorationNoise(spec['low'], spec['high'], 0.2, 0.2, 0, seed=9, warmup_steps=2)
+        mapper = EffortMapper(spec)
+        a = r['actor'].act(np.concatenate([r['pos'][1:], np.clip(r['vel'], -10, 10)]))
+        cmds = [probe.send_state((k + 2) * SEC, r['names'], r['pos'], r['vel']) for k in range(4)]
+        want = [mapper(noise(a)) for _ in range(4)]
+        assert [c.tobytes() for c in cmds] == [w.tobytes() for w in want]
+        lo, hi = mapper(np.asarray(spec['low'], dtype=float)), mapper(np.asarray(spec['high'], dtype=float))
+        assert all(((lo <= c) & (c <= hi)).all() for c in cmds)
+        assert abs(cmds[0] - cmds[1]).max() > 1.0        # uniform over the box: far apart, not actor + 0.2 noise
+    finally:
+        probe.close()
+        proc.stop(signal.SIGKILL)
+
+
+def test_unknown_mode_fails_configure_with_a_clear_error(ckpt, tmp_path):
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'mode': 'lockstep'}, str(tmp_path))
+    assert proc.p.wait(60) == 2
+    assert "mode must be 'deterministic' or 'explore', got 'lockstep'" in proc.text()
 
 
 def test_sigterm_publishes_zero_effort_and_exits_cleanly(served, reference):
