@@ -56,9 +56,8 @@ def load_served(path, backend='torch', command_joints=None, seen_joints=None, ex
         from policies.export import load_onnx_actor
         actor = load_onnx_actor(path)
     else:
-        from detctl_ros.fast_actor import fast_actor
         from policies.actor import load_actor
-        actor = fast_actor(load_actor(path))
+        actor = load_actor(path)
     served = Served(actor, checkpoint_id(path, actor.manifest), command_joints, explore)
     probe = probe_obs if probe_obs is not None else np.zeros(served.obs.dim)
     a = np.asarray(actor.act(probe), dtype=np.float64)  # a forward pass before it may serve

@@ -1,9 +1,39 @@
-"""The served, deterministic actor: fp32 weights from a checkpoint, no noise, float64 numpy in and out."""
+"""The served, deterministic actor: fp32 weights from a checkpoint, no noise, float64 numpy in and out.
+
+`act` is the one forward pass every consumer uses: `detctl eval`, evaluation during training, policy_node,
+sim_policy, the result scripts. So the same observation bytes give the same action bytes everywhere, and a
+return over topics equals the offline one exactly.
+
+For the MLP actors policies.networks.Actor builds, `act` runs the layers as float32 numpy (BLAS gemv):
+at batch 1 the per-op dispatch of torch costs more than the arithmetic (about 30 vs 11 us for a 400-300
+Hopper actor on a warm core here, 110 vs 25 us on a cold one, the usual case in a control loop that sleeps
+between states). Other networks run through torch. Either way the result is deterministic; numpy's gemv
+gave identical bytes with BLAS at 1 and 2 threads.
+"""
 import numpy as np
 import torch
+from torch import nn
 
 from policies import checkpoint as ckpt
-from policies.networks import build_network
+from policies.networks import Actor, build_network
+
+
+def numpy_plan(network):
+    """([(W, b, activation)], scale, bias) float32 numpy copies of an Actor's layers, or None if the
+    network is anything else (then `act` uses torch)."""
+    if type(network) is not Actor:
+        return None
+    mods, layers = list(network.net), []
+    for i, m in enumerate(mods):
+        if type(m) is nn.Linear:
+            layers.append([m.weight.detach().numpy().astype(np.float32),
+                           m.bias.detach().numpy().astype(np.float32), None])
+        elif type(m) in (nn.ReLU, nn.Tanh) and layers and layers[-1][2] is None and type(mods[i - 1]) is nn.Linear:
+            layers[-1][2] = 'relu' if type(m) is nn.ReLU else 'tanh'
+        else:
+            return None
+    return ([tuple(x) for x in layers], network.action_scale.numpy().astype(np.float32),
+            network.action_bias.numpy().astype(np.float32))
 
 
 class DeterministicActor:
@@ -12,6 +42,7 @@ class DeterministicActor:
         self.action_spec = action_spec or {}
         self.manifest = manifest or {}
         self.obs_dim = network.net[0].in_features
+        self.plan = numpy_plan(network)
 
     @classmethod
     def from_checkpoint(cls, path):
@@ -33,6 +64,19 @@ class DeterministicActor:
         x = np.asarray(obs, dtype=np.float32)
         if x.shape != (self.obs_dim,):
             raise ValueError('observation has shape %s, actor expects (%d,)' % (x.shape, self.obs_dim))
+        if self.plan is not None:
+            layers, scale, bias = self.plan
+            h = x
+            for W, b, activation in layers:
+                h = W @ h
+                h += b
+                if activation == 'relu':
+                    np.maximum(h, 0.0, out=h)   # NaN stays NaN (as torch.relu), so it is caught downstream
+                elif activation == 'tanh':
+                    np.tanh(h, out=h)
+            h *= scale
+            h += bias
+            return h.astype(np.float64)
         with torch.inference_mode():
             out = self.network(torch.from_numpy(x).unsqueeze(0))[0]
         return out.numpy().astype(np.float64)

@@ -48,15 +48,20 @@ def test_stale_or_missing_export_is_refused(ckpt, tmp_path_factory, tmp_path):
         load_onnx_actor(copy)
 
 
-def test_fast_forward_is_bit_identical_to_deterministic_actor(ckpt):
-    from detctl_ros.fast_actor import FastActor, fast_actor
+def test_numpy_forward_matches_torch_and_repeats_bytes(ckpt):
+    """DeterministicActor.act runs Actor MLPs as float32 numpy: within float32 rounding of the torch module,
+    the same bytes on every call, NaN propagated (so the node refuses it); other networks use torch."""
     from policies.actor import load_actor
     ref = load_actor(ckpt)
-    fast = fast_actor(ref)
-    assert isinstance(fast, FastActor)
+    assert ref.plan is not None
     rng = np.random.default_rng(0)
-    for obs in rng.normal(size=(500, ref.obs_dim)) * rng.choice([0.01, 1.0, 100.0], (500, 1)):
-        assert fast.act(obs).tobytes() == ref.act(obs).tobytes()
-    # a network it does not know is served by the actor itself
-    ref.network.net[1] = torch.nn.ELU()
-    assert fast_actor(ref) is ref
+    obs = rng.normal(size=(300, ref.obs_dim)) * rng.choice([0.01, 1.0, 100.0], (300, 1))
+    with torch.no_grad():
+        want = ref.network(torch.as_tensor(obs, dtype=torch.float32)).double().numpy()
+    got = np.array([ref.act(o) for o in obs])
+    assert np.abs(got - want).max() <= 1e-5 * np.abs(ref.network.action_scale.numpy()).max()
+    assert all(ref.act(o).tobytes() == g.tobytes() for o, g in zip(obs, got))
+    assert np.isnan(ref.act(np.full(ref.obs_dim, np.nan))).all()
+    ref.network.net[1] = torch.nn.ELU()   # a shape the numpy plan does not cover: torch serves it
+    other = type(ref)(ref.network, ref.action_spec, ref.manifest)
+    assert other.plan is None and np.isfinite(other.act(obs[0])).all()
