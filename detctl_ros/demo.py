@@ -84,7 +84,7 @@ def main(argv=None):
 
     rclpy.init()
     node = rclpy.create_node('detctl_demo')
-    episodes, state_seen, latency, last_cmd = [], {}, [], [None]
+    episodes, state_seen, latency, last_cmd, first_cmd = [], {}, [], [None], []
     last_state, answered = [None], set()  # newest stamp seen; stamps whose command was already timed
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -95,6 +95,8 @@ def main(argv=None):
 
     def on_cmd(msg):
         last_cmd[0] = np.array(msg.data)
+        if not first_cmd:
+            first_cmd.append(time.time())
         key = last_state[0]
         if key in state_seen and key not in answered:
             answered.add(key)
@@ -107,19 +109,17 @@ def main(argv=None):
     bridge = start('detctl_ros.sim_bridge_node', ('env', args.env), ('seed', args.seed), ('mode', args.mode))
     policy = start('detctl_ros.policy_node', ('checkpoint', checkpoint))
     t0 = time.time()
-    first_state = None
     status = 0
     try:
         while len(episodes) < args.episodes:
             rclpy.spin_once(node, timeout_sec=0.1)
-            if first_state is None and state_seen:
-                first_state = time.time()
             for pr in procs:
                 if pr.poll() is not None:
                     raise RuntimeError('%s exited with %s' % (pr.args[2], pr.returncode))
             if time.time() - t0 > args.timeout:
                 raise TimeoutError('demo did not finish %d episodes in %.0f s' % (args.episodes, args.timeout))
-        wall = time.time() - (first_state or t0)
+        # from the first command: the bridge's first state waits for the policy process to start up
+        wall = time.time() - (first_cmd[0] if first_cmd else t0)
         steps = sum(e['length'] for e in episodes[:args.episodes])
     except (RuntimeError, TimeoutError) as e:
         print('[demo] error: %s' % e, file=sys.stderr)
