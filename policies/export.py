@@ -109,7 +109,7 @@ def add_parser(sub):
     p.add_argument('--onnx', action='store_true', help='write an ONNX graph (the only format so far)')
     p.add_argument('--out', help='output file (default <checkpoint>/actor.onnx)')
     p.add_argument('--check', type=int, default=1000, metavar='N',
-                   help='compare torch and onnxruntime on N random observations (0 = skip)')
+                   help='compare the served forward and onnxruntime on N random observations (0 = skip)')
     return p
 
 
@@ -120,6 +120,6 @@ def run(args):
     print(out)
     if args.check:
         worst_abs, worst_rel = compare(args.checkpoint, out, samples=args.check)
-        print('onnxruntime vs torch over %d observations: max abs diff %.3g, max rel diff %.3g'
+        print('onnxruntime vs the served forward (DeterministicActor.act) over %d observations: max abs diff %.3g, max rel diff %.3g'
               % (args.check, worst_abs, worst_rel))
     return 0
