@@ -120,6 +120,6 @@ def run(args):
     print(out)
     if args.check:
         worst_abs, worst_rel = compare(args.checkpoint, out, samples=args.check)
-        print('onnxruntime vs the served forward (DeterministicActor.act) over %d observations: max abs diff %.3g, max rel diff %.3g'
-              % (args.check, worst_abs, worst_rel))
+        print('onnxruntime vs the served forward (DeterministicActor.act) over %d observations: '
+              'max abs diff %.3g, max rel diff %.3g' % (args.check, worst_abs, worst_rel))
     return 0

@@ -16,6 +16,8 @@ DATA=results/parity/data             # the CSVs that get committed
 TOTAL=${TOTAL:-300000}
 PATHS=${PATHS:-"bf16 off"}
 SEEDS=${SEEDS:-"0 1"}
+# RUNLIST ("path:seed ..."), if set, replaces the PATHS x SEEDS grid (e.g. to skip a run already done elsewhere)
+RUNLIST=${RUNLIST:-$(for S in $SEEDS; do for FP in $PATHS; do printf '%s:%s ' "$FP" "$S"; done; done)}
 COMMON=(--set eval_every=10000 --set eval_episodes=5 --set checkpoint_every=10000 --set tensorboard=false
         --set threads=1 --set log_every=2000)
 mkdir -p "$RUNS" "$DATA"
@@ -23,8 +25,9 @@ steps_of() {  # env steps of a run's latest checkpoint (0 if none)
   "$PY" -c "import json,sys; print(json.load(open(sys.argv[1]))['env_steps'])" "$1/checkpoints/latest/manifest.json" 2>/dev/null || echo 0
 }
 for P in $(seq 40000 20000 "$TOTAL"); do
-  for S in $SEEDS; do
-    for FP in $PATHS; do
+  for R in $RUNLIST; do
+    FP=${R%%:*}; S=${R##*:}
+    {
       [ -e results/parity/STOP ] && { echo "STOP file: stopping before $FP s$S -> $P"; exit 0; }
       D="$RUNS/td3-$FP-s$S"
       [ -e "$D/final/manifest.json" ] && continue
@@ -42,7 +45,7 @@ for P in $(seq 40000 20000 "$TOTAL"); do
       OMP_NUM_THREADS=1 "${CMD[@]}" || { echo "run failed: $FP s$S"; exit 1; }
       mkdir -p "$DATA/td3-$FP-s$S"
       cp "$D"/episodes.csv "$D"/evals.csv "$D"/losses.csv "$D"/config.yaml "$DATA/td3-$FP-s$S/" 2>/dev/null
-    done
+    }
   done
 done
 echo "$(date -u +%FT%TZ) all runs reached $TOTAL"

@@ -3,10 +3,8 @@ algo: td3
 batch_size: 256
 buffer_size: 1000000
 checkpoint_every: 10000
-command: /work/main/detctl_ros/cli.py train --algo td3 --env Hopper-v5 --seed 1 --total-steps
-  300000 --run-dir runs/parity/td3-off-s1 --no-progress --set eval_every=10000 --set
-  eval_episodes=5 --set checkpoint_every=10000 --set tensorboard=false --set threads=1
-  --set log_every=2000 --set fast_path=off --set pause_at=40000
+command: /work/main/detctl_ros/cli.py train --algo td3 --resume runs/parity/td3-off-s1/checkpoints/latest
+  --no-progress --set pause_at=80000
 critic_lr: 0.0003
 critic_weight_decay: 0.0
 env_id: Hopper-v5
@@ -25,11 +23,11 @@ log_every: 2000
 noise_anneal_steps: 0
 noise_end: 0.1
 noise_start: 0.1
-pause_at: 40000
+pause_at: 80000
 policy_delay: 2
 progress: false
-resume: null
-run_dir: runs/parity/td3-off-s1
+resume: runs/parity/td3-off-s1/checkpoints/latest
+run_dir: /work/main/runs/parity/td3-off-s1
 save_replay: true
 seed: 1
 smoothing_clip: 0.5
