@@ -7,7 +7,8 @@ a thread of its own so the subscriptions never wait for an update; every `checkp
 an actor checkpoint (`run_dir`/checkpoints/actor-<updates>, the offline format) and announces its path on
 `~/new_policy` (std_msgs/String, latched), which a policy_node in explore mode follows
 (`-p follow_topic:=/trainer/new_policy`; start it with `-p checkpoint:=<run_dir>/checkpoints/latest`,
-which the trainer writes before it has learnt anything). The learner state (networks, optimisers, counters, replay) is
+which the trainer writes before it has learnt anything, or with no checkpoint: it then serves the first
+announcement). The learner state (networks, optimisers, counters, replay) is
 persisted to `run_dir`/learner every `persist_period` seconds and on SIGINT/SIGTERM; a restart with the
 same parameters resumes from it. /diagnostics: per-source rates and counts, replay size, updates/s,
 recent returns, losses, rejections. All learning logic is in policies/online.py (no ROS there).

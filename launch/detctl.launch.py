@@ -2,7 +2,10 @@
 
     ros2 launch detctl_ros detctl.launch.py env:=Hopper-v5 checkpoint:=/path/to/actor
     ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 mode:=realtime namespace:=env0
-    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 trainer:=true explore:=true
+    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 trainer:=true explore:=true warmup:=1000
+
+The composed layout (bridge + policy in one process) is the `sim_policy` executable; start it directly with a
+params file (both of its nodes declare `mode`, which a launch Node's parameters would give to both).
 
 (ros2 launch is not installable from PyPI wheels; with the venv, start the executables directly or use
 `make demo`.)
@@ -21,7 +24,9 @@ ARGS = {
     'namespace': ('', 'namespace for all nodes (e.g. env0)'),
     'use_sim_time': ('true', 'nodes follow the bridge /clock'),
     'explore': ('false', 'policy_node in explore mode (Gaussian noise) for data collection'),
-    'trainer': ('false', 'also start trainer_node learning from the bridge transitions'),
+    'warmup': ('0', 'explore mode: commands that are uniform random before actor + noise'),
+    'trainer': ('false', 'also start trainer_node learning from the bridge transitions; the policy follows its '
+                         'announced checkpoints (checkpoint may then stay empty in explore mode)'),
 }
 
 
@@ -33,7 +38,10 @@ def generate_launch_description():
              parameters=[{'env': cfg['env'], 'mode': cfg['mode'], 'seed': cfg['seed']}], output='screen'),
         Node(package='detctl_ros', executable='policy_node', name='policy_node', namespace=cfg['namespace'],
              parameters=[{'checkpoint': cfg['checkpoint'], 'use_sim_time': sim_time,
-                          'mode': PythonExpression(["'explore' if '", cfg['explore'], "' == 'true' else 'deterministic'"])}],
+                          'mode': PythonExpression(["'explore' if '", cfg['explore'], "' == 'true' else 'deterministic'"]),
+                          'explore_warmup_steps': PythonExpression(['int(', cfg['warmup'], ')']),
+                          'follow_topic': PythonExpression(["'trainer_node/new_policy' if '", cfg['trainer'],
+                                                            "' == 'true' else ''"])}],
              output='screen'),
         Node(package='detctl_ros', executable='trainer_node', name='trainer_node', namespace=cfg['namespace'],
              parameters=[{'use_sim_time': sim_time}], condition=IfCondition(cfg['trainer']), output='screen'),
