@@ -48,6 +48,11 @@ def main():
     for path, per_step in sorted(by_path.items()):
         print('%-8s mean over seeds: %s' % (path, ' '.join('%d:%.0f(n=%d)' % (s, np.mean(v), len(v))
                                                            for s, v in sorted(per_step.items()))))
+    # Reference: SB3's TD3 with the same settings (sb3_td3_hopper.py), evaluated the same way.
+    for d in sorted(glob.glob(os.path.join(HERE, 'data', 'sb3-s*'))):
+        evals = read_csv(os.path.join(d, 'evals.csv'))
+        print('%-8s %-4s %8d %14s  %s' % ('sb3', os.path.basename(d).split('-')[1], int(evals[-1]['step']), '-',
+                                         ' '.join('%d:%.0f' % (int(e['step']), float(e['mean'])) for e in evals)))
     print(out)
 
 
