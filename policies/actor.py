@@ -18,22 +18,29 @@ from policies import checkpoint as ckpt
 from policies.networks import Actor, build_network
 
 
+def _f32_view(t):
+    """numpy view of a float32 CPU tensor (sharing its memory, so later in-place changes are seen)."""
+    t = t.detach()
+    if t.dtype != torch.float32 or t.device.type != 'cpu':
+        raise TypeError('not a float32 CPU tensor')
+    return t.numpy()
+
+
 def numpy_plan(network):
-    """([(W, b, activation)], scale, bias) float32 numpy copies of an Actor's layers, or None if the
+    """([(W, b, activation)], scale, bias) as numpy views of an Actor's float32 parameters, or None if the
     network is anything else (then `act` uses torch)."""
-    if type(network) is not Actor:
+    if type(network) is not Actor or any(p.dtype != torch.float32 or p.device.type != 'cpu'
+                                         for p in network.parameters()):
         return None
     mods, layers = list(network.net), []
     for i, m in enumerate(mods):
         if type(m) is nn.Linear:
-            layers.append([m.weight.detach().numpy().astype(np.float32),
-                           m.bias.detach().numpy().astype(np.float32), None])
+            layers.append([_f32_view(m.weight), _f32_view(m.bias), None])
         elif type(m) in (nn.ReLU, nn.Tanh) and layers and layers[-1][2] is None and type(mods[i - 1]) is nn.Linear:
             layers[-1][2] = 'relu' if type(m) is nn.ReLU else 'tanh'
         else:
             return None
-    return ([tuple(x) for x in layers], network.action_scale.numpy().astype(np.float32),
-            network.action_bias.numpy().astype(np.float32))
+    return [tuple(x) for x in layers], _f32_view(network.action_scale), _f32_view(network.action_bias)
 
 
 class DeterministicActor:
@@ -74,9 +81,7 @@ class DeterministicActor:
                     np.maximum(h, 0.0, out=h)   # NaN stays NaN (as torch.relu), so it is caught downstream
                 elif activation == 'tanh':
                     np.tanh(h, out=h)
-            h *= scale
-            h += bias
-            return h.astype(np.float64)
+            return (h * scale + bias).astype(np.float64)
         with torch.inference_mode():
             out = self.network(torch.from_numpy(x).unsqueeze(0))[0]
         return out.numpy().astype(np.float64)

@@ -104,9 +104,13 @@ class Probe:
         """Until the policy node's lifecycle services answer and it subscribes to our joint_states."""
         assert self.get.wait_for_service(timeout_sec=timeout), 'policy node services never appeared'
         assert self.spin_until(lambda: self.js_pub.get_subscription_count() > 0, timeout)
+        self.state()  # answered: the service has matched our response reader too (see state())
 
     def state(self):
-        return self.call(self.get, GetState.Request()).current_state.label
+        # Read-only, so a lost answer is asked again: Fast DDS drops a service response ("failed to send
+        # response (timeout)") when the service has not yet discovered the client's response reader,
+        # although wait_for_service already returned true on the client side.
+        return self.call(self.get, GetState.Request(), timeout=3.0, attempts=4).current_state.label
 
     def transition(self, transition_id):
         req = ChangeState.Request()
@@ -118,11 +122,14 @@ class Probe:
         res = self.call(self.set_params, SetParameters.Request(parameters=[Parameter(name=name, value=v)]))
         return res.results[0]
 
-    def call(self, client, req, timeout=10.0):
+    def call(self, client, req, timeout=10.0, attempts=1):
         assert client.wait_for_service(timeout_sec=timeout), client.srv_name
-        fut = client.call_async(req)
-        assert self.spin_until(fut.done, timeout), 'no answer from %s' % client.srv_name
-        return fut.result()
+        for _ in range(attempts):
+            fut = client.call_async(req)
+            if self.spin_until(fut.done, timeout):
+                return fut.result()
+            client.remove_pending_request(fut)
+        raise AssertionError('no answer from %s (%d attempts)' % (client.srv_name, attempts))
 
     def send_state(self, stamp_ns, names, position, velocity, wait=True, timeout=3.0):
         """Publish one JointState; with wait, return the next command (or None if none came)."""

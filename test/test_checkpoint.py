@@ -25,14 +25,17 @@ def _make(tmp_path, name='ck'):
 
 
 def test_round_trip_gives_identical_actions(tmp_path):
+    from policies.actor import DeterministicActor
     path, actor = _make(tmp_path)
     served = load_actor(path)
+    in_process = DeterministicActor(actor)   # the same serving forward on the weights before saving
     obs = np.random.default_rng(0).normal(size=(20, 5))
     for o in obs:
         with torch.no_grad():
-            want = actor(torch.as_tensor(o, dtype=torch.float32)[None])[0].numpy().astype(np.float64)
+            module = actor(torch.as_tensor(o, dtype=torch.float32)[None])[0].numpy().astype(np.float64)
         got = served.act(o)
-        assert got.dtype == np.float64 and got.tobytes() == want.tobytes()
+        assert got.dtype == np.float64 and got.tobytes() == in_process.act(o).tobytes()
+        np.testing.assert_allclose(got, module, rtol=0, atol=1e-6)   # float32 rounding of another sum order
     assert set(os.listdir(path)) == {'weights.safetensors', 'manifest.json', 'train_state.json'}
 
 
