@@ -250,20 +250,40 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
     if buffer is not None:
         extra['replay.npz'] = buffer.save
     extra.update(extra_files or {})
+    return ckpt.save_checkpoint(path, agent.tensors(), _manifest(agent, cfg, spec, step, episode, eval_result), extra)
+
+
+def _manifest(agent, cfg, spec, step, episode, eval_result, actor_only=False):
     obs_dim = agent.actor.net[0].in_features
     act_dim = agent.actor.action_scale.numel()
-    networks = {'actor': actor_spec(obs_dim, act_dim, cfg['hidden'], agent.low.tolist(), agent.high.tolist()),
-                'critic1': critic_spec(obs_dim, act_dim, cfg['hidden'])}
-    if agent.critic2 is not None:
-        networks['critic2'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
-    manifest = {
+    networks = {'actor': actor_spec(obs_dim, act_dim, cfg['hidden'], agent.low.tolist(), agent.high.tolist())}
+    if not actor_only:
+        networks['critic1'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
+        if agent.critic2 is not None:
+            networks['critic2'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
+    return {
         'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
         'networks': networks, 'observation_spec': spec['observation_spec'], 'action_spec': spec['action_spec'],
         'seed': cfg['seed'], 'env_steps': step, 'episodes': episode, 'updates': agent.critic_updates,
         'eval': eval_result, 'serve': {'network': 'actor', 'dtype': 'float32'},
-        'resumable': True, **ckpt.provenance(),
+        'resumable': not actor_only, **ckpt.provenance(),
     }
-    return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
+
+
+def save_best(path, agent, cfg, spec, step, episode, eval_result):
+    """Actor-only checkpoint of the best evaluation so far (what SB3's EvalCallback calls best_model): TD3's
+    evaluations swing by thousands between neighbouring evals on Hopper, so the last one is not the one to
+    ship. Small (no critics, optimiser or replay) and servable as any checkpoint."""
+    tensors = {k: v.detach().clone() for k, v in ckpt.state_dict_prefixed('actor', agent.actor).items()}
+    return ckpt.save_checkpoint(path, tensors, _manifest(agent, cfg, spec, step, episode, eval_result, True))
+
+
+def best_eval_mean(path):
+    """Mean return recorded in an existing best checkpoint (so a resumed run only replaces a better one)."""
+    try:
+        return float(ckpt.load_manifest(path)['eval']['mean'])
+    except (ckpt.CheckpointError, KeyError, TypeError, ValueError):
+        return -float('inf')
 
 
 def restore(path, agent, buffer=None):
@@ -331,6 +351,8 @@ def train(cfg, on_step=None):
     want_ckpt = False
     last_eval = None
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
+    best_path = os.path.join(run_dir, 'best')
+    best_mean = best_eval_mean(best_path) if os.path.exists(best_path) else -float('inf')
     t_start = time.time()
     while step < cfg['total_steps']:
         if step < cfg['learning_starts']:
@@ -357,6 +379,9 @@ def train(cfg, on_step=None):
             last_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets),
                          'step': step}
             logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
+            if cfg.get('keep_best', True) and last_eval['mean'] > best_mean:
+                best_mean = last_eval['mean']
+                save_best(best_path, agent, cfg, spec, step, episode, last_eval)
         if step % cfg['checkpoint_every'] == 0:
             want_ckpt = True
         if terminated or truncated:
@@ -381,6 +406,8 @@ def train(cfg, on_step=None):
                     seed=seed + 10_000)
     final_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
     logger.evaluation(step, final_eval['mean'], final_eval['std'], rets)
+    if cfg.get('keep_best', True) and final_eval['mean'] > best_mean:
+        save_best(best_path, agent, cfg, spec, step, episode, final_eval)
     final = save(os.path.join(run_dir, 'final'), agent, cfg, spec, step, episode, np_rng, env,
                  buffer if cfg['save_replay'] else None, final_eval)
     wall = time.time() - t_start

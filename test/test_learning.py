@@ -38,6 +38,20 @@ def test_td3_solves_inverted_pendulum_from_the_cli(td3_run):
         assert os.path.getsize(os.path.join(td3_run, f)) > 0, f
 
 
+def test_best_checkpoint_is_the_best_evaluation_actor_only_and_servable(td3_run):
+    from policies.actor import load_actor
+    from policies.logger import read_csv
+    best = os.path.join(td3_run, 'best')
+    m = json.load(open(os.path.join(best, 'manifest.json')))
+    evals = read_csv(os.path.join(td3_run, 'evals.csv'))
+    top = max(evals, key=lambda e: float(e['mean']))                 # the first of equal bests is kept
+    assert m['eval']['mean'] == max(float(e['mean']) for e in evals) and m['env_steps'] == int(top['step'])
+    assert list(m['networks']) == ['actor'] and not m['resumable']
+    assert load_actor(best).act([0.0, 0.0, 0.0, 0.0]).shape == (1,)
+    assert os.path.getsize(os.path.join(best, 'weights.safetensors')) < os.path.getsize(
+        os.path.join(td3_run, 'final', 'weights.safetensors')) / 3
+
+
 def test_eval_refuses_a_corrupted_checkpoint_clearly(td3_run, tmp_path):
     import shutil
     bad = str(tmp_path / 'bad')

@@ -29,6 +29,7 @@ eval_every: 5000
 eval_episodes: 10
 checkpoint_every: 50000
 save_replay: true
+keep_best: true             # run_dir/best: actor-only checkpoint of the best evaluation so far
 log_every: 1000
 threads: 1
 # update implementation (policies/fast_update.py): auto | off | bf16 | fp32. auto = bf16 matmuls (fp32 master
