@@ -70,22 +70,20 @@ def echo(args):
     stop = []
     signal.signal(signal.SIGINT, lambda s, f: stop.append(s))
     signal.signal(signal.SIGTERM, lambda s, f: stop.append(s))
-    hot = [(sub, on_state)]
-    bridge = None
     if args.executor == 'composed':  # the bridge in this process too, as sim_policy composes it with the policy
         from rclpy.parameter import Parameter
 
-        from detctl_ros.sim_bridge_node import SimBridgeNode
+        from detctl_ros.sim_bridge_node import SimBridgeNode, spin_lockstep
         bridge = SimBridgeNode(parameter_overrides=[Parameter(k, value=v) for k, v in bridge_params(args).items()])
-        hot.insert(0, (bridge.sub_cmd, bridge.on_command, True))
-    kind = 'waitset' if args.executor == 'composed' else args.executor
-    executor = make_executor(kind, node.context)
-    executor.add_node(node)
-    if bridge is not None:
+        executor = make_executor('single', node.context)
+        executor.add_node(node)
         executor.add_node(bridge)
-    spin(node, executor, kind, hot, stop, 0.02, 0.02 if bridge is not None else 0.1)
-    if bridge is not None:
+        spin_lockstep(bridge, executor, stop, [(sub, on_state)])
         bridge.destroy_node()
+    else:
+        executor = make_executor(args.executor, node.context)
+        executor.add_node(node)
+        spin(node, executor, args.executor, [(sub, on_state)], stop)
     node.destroy_node()
     rclpy.try_shutdown()
 

@@ -199,8 +199,7 @@ class PolicyNode(LifecycleNode):
         t0 = time.perf_counter()
         self.watchdog.feed(time.monotonic())
         self.input_rate.tick()
-        if self.ready is not None and self.active:  # hot reload: between two commands, never within one
-            self._swap(self.ready)
+        self._swap_if_ready()  # hot reload: between two commands, never within one
         core = self.core
         if not self.active or core is None:
             if self.active and self.awaiting_checkpoint:
@@ -255,8 +254,7 @@ class PolicyNode(LifecycleNode):
                 reason, detail, outcome or self.get_parameter('on_bad_input').value, more))
 
     def on_watchdog(self):
-        if self.ready is not None and (self.core is not None or self.active):
-            self._swap(self.ready)  # same thread as the state callback: still between two commands
+        self._swap_if_ready()  # same thread as the state callback: still between two commands
         if self.active and self.watchdog.check(time.monotonic()):
             self.watchdog_trips += 1
             self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
@@ -309,6 +307,11 @@ class PolicyNode(LifecycleNode):
                     why, self.core.served.checkpoint_id if self.core else 'nothing', e))
                 continue
             self.ready = served
+
+    def _swap_if_ready(self):
+        # a served node swaps in place; an explorer still waiting for its first checkpoint installs it once active
+        if self.ready is not None and (self.core is not None or self.active):
+            self._swap(self.ready)
 
     def _swap(self, served):
         if self.ready is served:  # a newer one the loader may have set meanwhile stays for the next turn
@@ -458,6 +461,14 @@ def start(node):
     return True
 
 
+def abandon(node):
+    """After a failed start: stop the loader, destroy the node, shut rclpy down; the exit status (2)."""
+    node.stop_loader()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 2
+
+
 def hot_subscriptions(node):
     """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
     return [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)]
@@ -483,10 +494,7 @@ def main(args=None):
     executor = make_executor(kind)
     executor.add_node(node)
     if not start(node):
-        node.stop_loader()
-        node.destroy_node()
-        rclpy.try_shutdown()
-        return 2
+        return abandon(node)
     try:
         spin(node, executor, kind, hot_subscriptions(node), stop)
     finally:

@@ -525,7 +525,7 @@ class SimBridgeNode(Node):
         return response
 
 
-def spin_lockstep(node, executor, stop=(), slow_period=0.02):
+def spin_lockstep(node, executor, stop=(), also=(), slow_period=0.02):
     """Lockstep main loop: wake on the command subscription alone, hand everything else to the executor.
 
     Why: rclpy's executor rebuilds a wait set of every entity of the node on each wake (services,
@@ -533,8 +533,10 @@ def spin_lockstep(node, executor, stop=(), slow_period=0.02):
     detctl_ros.spin's wait-set loop waits on the command subscription only, runs on_command (with the
     message info, for the staleness check) as soon as a command arrives, and gives the executor a turn
     (services, timers: republish, diagnostics) when idle and at least every `slow_period` seconds.
+    `also`: hot subscriptions of other nodes in this process (sim_policy composes the policy this way).
     """
-    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True)], stop, slow_period, slow_period)
+    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True), *also], stop, slow_period,
+         slow_period)
 
 
 def main(args=None):

@@ -13,8 +13,8 @@ where the policy must run elsewhere (a robot, another machine) or must survive a
 
 Parameters: `-p` values reach both nodes and each takes the ones it declares. Two names are declared by
 both: `diagnostics_period` (same meaning) and `mode` (the bridge's lockstep/realtime, the policy's
-deterministic/explore), so set `mode` per node in a params file (`sim_bridge:` / `policy_node:` sections). SIGINT/SIGTERM: the policy publishes zero effort,
-then both nodes shut down.
+deterministic/explore), so set `mode` per node in a params file (`sim_bridge:` / `policy_node:` sections).
+SIGINT/SIGTERM: the policy publishes zero effort, then both nodes shut down.
 """
 import sys
 
@@ -22,7 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from detctl_ros import policy_node
-from detctl_ros.sim_bridge_node import SimBridgeNode
+from detctl_ros.sim_bridge_node import SimBridgeNode, spin_lockstep
 from detctl_ros.spin import init_with_stop_flag, spin
 from sim_bridge import spec as S
 
@@ -36,25 +36,18 @@ def main(args=None):
     executor = SingleThreadedExecutor()
     executor.add_node(policy)
     if not policy_node.start(policy):
-        policy.stop_loader()
-        policy.destroy_node()
-        rclpy.try_shutdown()
-        return 2
+        return policy_node.abandon(policy)
     try:
         bridge = SimBridgeNode()
     except S.SpecError as e:
         print(f'sim_policy: error: {e}', file=sys.stderr, flush=True)
-        policy.stop_loader()
-        policy.destroy_node()
-        rclpy.try_shutdown()
-        return 2
+        return policy_node.abandon(policy)
     executor.add_node(bridge)
-    hot = [(bridge.sub_cmd, bridge.on_command, True)] + policy_node.hot_subscriptions(policy)
     try:
         if bridge.mode == 'lockstep':
-            spin(policy, executor, 'waitset', hot, stop, 0.02, 0.02)
+            spin_lockstep(bridge, executor, stop, policy_node.hot_subscriptions(policy))
         else:  # realtime: the bridge's timer paces the loop; the executor serves everything
-            spin(policy, executor, 'single', hot, stop)
+            spin(policy, executor, 'single', [], stop)
     finally:
         policy_node.finish(policy, stop)
         executor.shutdown()

@@ -18,29 +18,22 @@ from policies import checkpoint as ckpt
 from policies.networks import Actor, build_network
 
 
-def _f32_view(t):
-    """numpy view of a float32 CPU tensor (sharing its memory, so later in-place changes are seen)."""
-    t = t.detach()
-    if t.dtype != torch.float32 or t.device.type != 'cpu':
-        raise TypeError('not a float32 CPU tensor')
-    return t.numpy()
-
-
 def numpy_plan(network):
-    """([(W, b, activation)], scale, bias) as numpy views of an Actor's float32 parameters, or None if the
-    network is anything else (then `act` uses torch)."""
-    if type(network) is not Actor or any(p.dtype != torch.float32 or p.device.type != 'cpu'
-                                         for p in network.parameters()):
+    """([(W, b, activation)], scale, bias) as numpy views of an Actor's float32 CPU tensors (sharing their
+    memory, so later in-place changes are seen), or None for any other network (then `act` uses torch)."""
+    if type(network) is not Actor or any(t.dtype != torch.float32 or t.device.type != 'cpu'
+                                         for t in (*network.parameters(), *network.buffers())):
         return None
-    mods, layers = list(network.net), []
-    for i, m in enumerate(mods):
+    view = lambda t: t.detach().numpy()  # noqa: E731
+    layers = []
+    for m in network.net:
         if type(m) is nn.Linear:
-            layers.append([_f32_view(m.weight), _f32_view(m.bias), None])
-        elif type(m) in (nn.ReLU, nn.Tanh) and layers and layers[-1][2] is None and type(mods[i - 1]) is nn.Linear:
+            layers.append([view(m.weight), view(m.bias), None])
+        elif type(m) in (nn.ReLU, nn.Tanh) and layers and layers[-1][2] is None:  # one activation per Linear
             layers[-1][2] = 'relu' if type(m) is nn.ReLU else 'tanh'
         else:
             return None
-    return [tuple(x) for x in layers], _f32_view(network.action_scale), _f32_view(network.action_bias)
+    return [tuple(x) for x in layers], view(network.action_scale), view(network.action_bias)
 
 
 class DeterministicActor:

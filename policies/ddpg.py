@@ -352,7 +352,19 @@ def train(cfg, on_step=None):
     last_eval = None
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
     best_path = os.path.join(run_dir, 'best')
-    best_mean = best_eval_mean(best_path) if os.path.exists(best_path) else -float('inf')
+    best_mean = best_eval_mean(best_path)
+
+    def evaluate_and_keep_best():
+        nonlocal best_mean
+        rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env, cfg['eval_episodes'],
+                        seed=seed + 10_000)
+        result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
+        logger.evaluation(step, result['mean'], result['std'], rets)
+        if cfg.get('keep_best', True) and result['mean'] > best_mean:
+            best_mean = result['mean']
+            save_best(best_path, agent, cfg, spec, step, episode, result)
+        return result
+
     t_start = time.time()
     while step < cfg['total_steps']:
         if step < cfg['learning_starts']:
@@ -374,14 +386,7 @@ def train(cfg, on_step=None):
             if agent.critic_updates % cfg['log_every'] < cfg['gradient_steps']:
                 logger.scalars(step, **agent.losses())
         if step % cfg['eval_every'] == 0:
-            rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env,
-                            cfg['eval_episodes'], seed=seed + 10_000)
-            last_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets),
-                         'step': step}
-            logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
-            if cfg.get('keep_best', True) and last_eval['mean'] > best_mean:
-                best_mean = last_eval['mean']
-                save_best(best_path, agent, cfg, spec, step, episode, last_eval)
+            last_eval = evaluate_and_keep_best()
         if step % cfg['checkpoint_every'] == 0:
             want_ckpt = True
         if terminated or truncated:
@@ -402,17 +407,12 @@ def train(cfg, on_step=None):
         if on_step is not None:
             on_step(step, agent)
 
-    rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env, cfg['eval_episodes'],
-                    seed=seed + 10_000)
-    final_eval = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
-    logger.evaluation(step, final_eval['mean'], final_eval['std'], rets)
-    if cfg.get('keep_best', True) and final_eval['mean'] > best_mean:
-        save_best(best_path, agent, cfg, spec, step, episode, final_eval)
+    final_eval = evaluate_and_keep_best()
     final = save(os.path.join(run_dir, 'final'), agent, cfg, spec, step, episode, np_rng, env,
                  buffer if cfg['save_replay'] else None, final_eval)
     wall = time.time() - t_start
     logger.close()
     print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (
         cfg['algo'], cfg['env_id'], step, wall, step / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
-        len(rets), final))
+        final_eval['episodes'], final))
     return final
