@@ -13,6 +13,7 @@ BENCHES = [
     ('bench_td3_hopper.py', ['--threads', '1', '2'], ['--threads', '1', '--steps', '1000', '--warmup', '200']),
     ('bench_dqn_pong.py', [], ['--steps', '2000']),
     ('bench_control_loop.py', [], []),
+    ('bench_actor_forward.py', [], ['--calls', '500']),
     ('bench_bridge_lockstep.py', [], []),
     ('bench_trainer_ingest.py', [], []),
 ]

@@ -5,9 +5,9 @@ sim_policy, the result scripts. So the same observation bytes give the same acti
 return over topics equals the offline one exactly.
 
 For the MLP actors policies.networks.Actor builds, `act` runs the layers as float32 numpy (BLAS gemv):
-at batch 1 the per-op dispatch of torch costs more than the arithmetic (about 30 vs 11 us for a 400-300
-Hopper actor on a warm core here, 110 vs 25 us on a cold one, the usual case in a control loop that sleeps
-between states). Other networks run through torch. Either way the result is deterministic; numpy's gemv
+at batch 1 the per-op dispatch of torch costs more than the arithmetic (p50 12.5 vs 70.7 us through the
+torch module for the 400-300 Hopper actor on a warm core here, 27.8 vs 141.6 us on a cold one, the usual case
+in a control loop that sleeps between states; benchmarks/bench_actor_forward.py). Other networks run through torch. Either way the result is deterministic; numpy's gemv
 gave identical bytes with BLAS at 1 and 2 threads.
 """
 import numpy as np
