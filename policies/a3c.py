@@ -22,6 +22,7 @@ import torch.multiprocessing as mp
 
 from policies import atari
 from policies import checkpoint as ckpt
+from policies.cpu import flush_denormals
 from policies.dqn import (load_optimizer_state, make_eval_env as _dqn_eval_env, make_train_env, obs_kind,
                           observation_spec, optimizer_state)
 from policies.evaluate import evaluate
@@ -125,6 +126,7 @@ def load_policy(path):
 
 # ---- the worker: rollout, n-step returns, loss, shared-optimiser step ----
 
+@flush_denormals()
 def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
     torch.set_num_threads(1)
     seed = int(cfg['seed']) + 1000 * (rank + 1)
@@ -218,6 +220,7 @@ def _evaluate(net, cfg, eval_env, step):
     return result, rets, snapshot
 
 
+@flush_denormals()
 def train(cfg):
     torch.set_num_threads(1)
     seed = int(cfg['seed'])

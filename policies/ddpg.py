@@ -23,6 +23,7 @@ from safetensors.torch import load_file, save_file
 from policies import checkpoint as ckpt
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
+from policies.cpu import flush_denormals
 from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
@@ -111,6 +112,10 @@ class DDPG:
         if self.fast_path != 'off':
             from policies.fast_update import FastUpdate
             self.fast = FastUpdate(self, self.fast_path)
+        # Exploration reads the live actor through the served numpy forward (its arrays share the parameters'
+        # memory, which the updates change in place): ~10x cheaper than a batch-1 torch forward. Built after
+        # FastUpdate, which re-points the parameters into its stacked tensors.
+        self.policy = DeterministicActor(self.actor)
 
     def targets(self):
         return [n for n in (self.actor_target, self.critic1_target, self.critic2_target) if n is not None]
@@ -168,9 +173,9 @@ class DDPG:
         out['q_mean'] = out.pop('q1', float('nan'))
         return out
 
-    @torch.no_grad()
     def act(self, obs):
-        return self.actor(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
+        """The current actor's deterministic action (float64), as `detctl eval` would compute it."""
+        return self.policy.act(obs)
 
     # ---- checkpoint tensors ----
     def modules(self):
@@ -216,6 +221,8 @@ class DDPG:
     def load_tensors(self, tensors, source):
         for name, m in self.modules().items():
             ckpt.load_module_from(tensors, name, m, source)
+        if self.fast is not None:
+            self.fast.invalidate()
 
 
 def _rng_state_arrays(np_rng, env):
@@ -310,6 +317,7 @@ def make_eval_env(manifest, render_mode=None):
     return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
 
 
+@flush_denormals()
 def train(cfg, on_step=None):
     """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact.
 

@@ -26,6 +26,7 @@ from policies import atari
 from policies import checkpoint as ckpt
 from policies.buffers import ReplayBuffer
 from policies.config import ConfigError
+from policies.cpu import flush_denormals
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
@@ -252,6 +253,7 @@ def _evaluate(agent, cfg, eval_env, n_actions, step):
             'epsilon': cfg['eval_epsilon']}, rets
 
 
+@flush_denormals()
 def train(cfg):
     """Offline training loop. Checkpoints land at game boundaries; a resumed run starts a fresh game."""
     torch.set_num_threads(int(cfg.get('threads', 1)))

@@ -11,7 +11,8 @@ targets, same losses, same trick flags, same RNG draws, same Adam) with:
   layer and the nn.Module parameters become views into it, so optimisers, checkpoints and `act()` see the
   same fp32 tensors as before;
 - `precision='bf16'`: the hidden->hidden layers (~96 % of the FLOPs) multiply in bf16 (AMX) with fp32
-  accumulation, from bf16 copies of the fp32 master weights refreshed before each use; the first layer
+  accumulation, from bf16 copies of the fp32 master weights, re-derived only after the masters changed
+  (Adam step, target sync, checkpoint load); the first layer
   (observations, actions) and the last layer (Q values, actions) stay fp32, so Q targets and TD errors are
   never rounded to bf16. `precision='fp32'` runs everything in fp32 (same math as the plain path up to
   summation order);
@@ -72,10 +73,12 @@ class MLPStack:
         self.linears = linears
         self.dtypes = dtypes
         self.attach_grads()
-        # bf16 copies of the layers that compute in bf16, refreshed from the masters before each use
+        # bf16 copies of the layers that compute in bf16. (A pre-transposed (in, out) copy multiplies ~15 %
+        # faster in the forward, but the transposing cast costs more than that saves.)
         self.low = [l for l, d in enumerate(dtypes) if d != F32]
         self.W16 = {l: torch.empty_like(self.W[l], dtype=dtypes[l]) for l in self.low}
         self.b16 = {l: torch.empty_like(self.b[l], dtype=dtypes[l]) for l in self.low}
+        self.stale = True     # the bf16 copies lag the masters (see refresh)
 
     def attach_grads(self):
         if self.gW:
@@ -88,10 +91,15 @@ class MLPStack:
         return self.W + self.b
 
     def refresh(self):
-        """Re-derive the bf16 copies from the fp32 masters (one foreach cast)."""
-        if self.low:
-            torch._foreach_copy_([self.W16[l] for l in self.low] + [self.b16[l] for l in self.low],
-                                 [self.W[l] for l in self.low] + [self.b[l] for l in self.low])
+        """Re-derive the bf16 copies from the fp32 masters if anything changed the masters since the last
+        time (whoever changes them sets `stale`: FastUpdate after its Adam steps and syncs, `invalidate` after
+        a checkpoint load). forward() calls it, so no product reads an old copy; backward() follows its
+        forward() with no step in between."""
+        if not (self.low and self.stale):
+            return
+        torch._foreach_copy_([self.W16[l] for l in self.low] + [self.b16[l] for l in self.low],
+                             [self.W[l] for l in self.low] + [self.b[l] for l in self.low])
+        self.stale = False
 
     def weight(self, l, k):
         W = self.W16[l] if l in self.W16 else self.W[l]
@@ -101,6 +109,7 @@ class MLPStack:
     def forward(self, x, k=None):
         """x: (B, in) fp32, shared by the k nets -> (pre-activation output (k, B, out) fp32, layer inputs)."""
         k = k or self.k
+        self.refresh()      # no-op unless the masters changed since the copies were made
         h = x.unsqueeze(0).expand(k, *x.shape)
         inputs = []
         last = len(self.W) - 1
@@ -225,9 +234,6 @@ class FastUpdate:
         agent, cfg = self.agent, self.agent.cfg
         obs, act, rew, next_obs, done = (batch[k] for k in ('obs', 'act', 'rew', 'next_obs', 'done'))
         B = obs.shape[0]
-        self.actor_t.refresh()
-        self.critic_t.refresh()
-        self.critic.refresh()
 
         # Critic: regress Q(s, a) onto the (smoothed, clipped double-Q) target -- as DDPG.update.
         next_act, _, _ = self.actor_forward(self.actor_t, next_obs)
@@ -242,14 +248,13 @@ class FastUpdate:
         critic_loss = diff.square().mean(1).sum()          # sum over twins of each MSE
         self.critic.backward(diff.mul_(2.0 / B).unsqueeze(-1), inputs)
         self.critic_adam.step()
+        self.critic.stale = True
         agent.critic_updates += 1
         agent.last['critic_loss'] = critic_loss
         agent.last['q1'] = q[0, :, 0]
 
         # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates.
         if agent.critic_updates % cfg['policy_delay'] == 0:
-            self.actor.refresh()
-            self.critic.refresh()                           # Q1 after this update's critic step
             a, u, a_inputs = self.actor_forward(self.actor, obs)
             q1, c_inputs = self.critic.forward(torch.cat([obs, a], dim=-1), k=1)
             agent.last['actor_loss'] = -q1.mean()
@@ -259,14 +264,22 @@ class FastUpdate:
             g_z = (g_a * self.scale).mul_(1.0 - u * u).unsqueeze(0)   # through a = bias + scale * tanh(z)
             self.actor.backward(g_z, a_inputs)
             self.actor_adam.step()
+            self.actor.stale = True
             agent.actor_updates += 1
             if cfg['target_sync'] == 'soft':
                 self.soft_sync(cfg['tau'])
         if cfg['target_sync'] == 'hard' and agent.critic_updates % cfg['hard_sync_every'] == 0:
             torch._foreach_copy_(self.actor_t.params() + self.critic_t.params(),
                                  self.actor.params() + self.critic.params())
+            self.actor_t.stale = self.critic_t.stale = True
 
     def soft_sync(self, tau):
         targets = self.actor_t.params() + self.critic_t.params()
         torch._foreach_mul_(targets, 1.0 - tau)             # same ops as ddpg.soft_update, fewer kernels
         torch._foreach_add_(targets, self.actor.params() + self.critic.params(), alpha=tau)
+        self.actor_t.stale = self.critic_t.stale = True
+
+    def invalidate(self):
+        """The fp32 masters were changed from outside (checkpoint load): re-derive every bf16 copy."""
+        for stack in (self.actor, self.critic, self.actor_t, self.critic_t):
+            stack.stale = True

@@ -24,6 +24,7 @@ import torch
 from policies import checkpoint as ckpt
 from policies import ddpg
 from policies.buffers import ReplayBuffer
+from policies.cpu import flush_denormals
 from policies.envs import env_spec_for, make_env
 
 ONLINE_STATE = 'online_state.json'
@@ -166,6 +167,7 @@ class OnlineLearner:
             return 0
         return max(0, int((self.inserted - self.learning_starts) * self.utd) - self.updates)
 
+    @flush_denormals()
     def update(self):
         self.agent.update(self.buffer.sample(self.cfg['batch_size']))
 

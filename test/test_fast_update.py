@@ -158,3 +158,39 @@ def test_fast_path_pause_and_exact_resume_and_fp32_served_actor(tmp_path):
     ref.load_state_dict({k[len('actor.'):]: v for k, v in ta.items() if k.startswith('actor.')})
     from policies.actor import DeterministicActor
     assert actor.act(obs).tobytes() == DeterministicActor(ref).act(obs).tobytes()   # the same serving forward
+
+
+def _copies_current(stack):
+    bf = torch.bfloat16
+    return all(torch.equal(stack.W16[l], stack.W[l].to(bf)) and torch.equal(stack.b16[l], stack.b[l].to(bf)) for l in stack.low)
+
+
+def test_bf16_copies_follow_the_masters_through_steps_syncs_and_loads():
+    """The bf16 copies are re-derived only when the masters changed: every copy not marked stale must equal
+    its master, after critic steps, actor steps, soft syncs and a checkpoint load."""
+    agent = _agent('td3', 'bf16')
+    torch.manual_seed(1)
+    other = DDPG(OBS, ACT, -np.ones(ACT), np.ones(ACT), agent.cfg)   # different weights to load
+    fast = agent.fast
+    stacks = {'actor': fast.actor, 'critic': fast.critic, 'actor_t': fast.actor_t, 'critic_t': fast.critic_t}
+    assert all(s.low for s in stacks.values())
+    for i in range(5):
+        agent.update(_batch(seed=i))
+        for name, s in stacks.items():
+            assert s.stale or _copies_current(s), (i, name)
+        # and nothing is re-derived needlessly: after an actor step (every 2nd update with policy_delay 2) the
+        # critic was refreshed for Q1 and the targets were just synced; after a critic-only step the reverse
+        even = agent.critic_updates % 2 == 0
+        assert (fast.critic.stale, fast.actor_t.stale, fast.critic_t.stale) == (not even, even, even)
+    for s in stacks.values():
+        s.refresh()
+        assert _copies_current(s) and not s.stale
+    agent.load_tensors(other.tensors(), 'test')
+    for name, s in stacks.items():
+        assert s.stale or _copies_current(s), ('after load', name)
+    # and the update after the load reads the loaded weights: its TD target is the one of `other`'s nets
+    before = _Nets(other)
+    y, want, _ = _hand_loss(before, _batch(seed=9), agent.cfg, 109)
+    torch.manual_seed(109)
+    agent.update(_batch(seed=9))
+    assert _rel(agent.last['critic_loss'], want) < TOL['bf16']['loss']
