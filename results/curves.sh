@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# Learning curves of the results runs: copies each run's small CSV logs and config from runs/results/ (git-
+# ignored: checkpoints and replay live there) into results/curves/data/<env>/<run>/, then plots every env's
+# runs into results/curves/<env>.png (`detctl plot`: training returns and deterministic evaluations by step).
+# Usage: results/curves.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+for run in runs/results/*/*/; do
+  env=$(basename "$(dirname "$run")") name=$(basename "$run")
+  [ -f "$run/evals.csv" ] || continue
+  out=results/curves/data/$env/$name
+  mkdir -p "$out"
+  cp "$run"/config.yaml "$run"/evals.csv "$run"/episodes.csv "$run"/losses.csv "$out"/
+done
+for d in results/curves/data/*/; do
+  env=$(basename "$d")
+  .venv/bin/detctl plot "$d"*/ --out "results/curves/$env.png" --title "$env (deterministic evals and training returns)"
+done
