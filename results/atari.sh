@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The Atari rows of RESULTS.md on this CPU's budget: DDDQN (double + dueling DQN) with the Nature/zoo settings
+# of policies/configs/dqn/default.yaml except a short budget (learning from 10k steps, epsilon 1 -> 0.01
+# over the first 20 % of the run), one game after another, each resumable (results/train.sh): rerun this
+# script to continue where it stopped. Budgets are agent steps (x4 frames). Runs: runs/results/<game>/dddqn-s0.
+# Usage: nohup results/atari.sh >> runs/results/atari.log 2>&1 &
+set -u
+cd "$(dirname "$0")/.."
+SHORT=(--set learning_starts=10000 --set eps_fraction=0.2 --set eval_episodes=5 --set tensorboard=false)
+run() {  # game steps
+  local game=$1 steps=$2
+  if [ -e "runs/results/$game/dddqn-s0/final/manifest.json" ]; then
+    echo "== $game: done ($(date -u +%H:%M))"; return
+  fi
+  echo "== $game: $steps agent steps ($(date -u +%H:%M))"
+  results/train.sh dddqn "$game" 0 --set total_steps="$steps" --set eval_every=$((steps / 5)) \
+    --set checkpoint_every=$((steps / 20)) "${SHORT[@]}"
+}
+run VideoPinballNoFrameskip-v4 100000    # RAM observations (MLP 512-256-256, as the seed)
+run BoxingNoFrameskip-v4 100000
+run BreakoutNoFrameskip-v4 100000
+run PongNoFrameskip-v4 1000000
