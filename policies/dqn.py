@@ -72,7 +72,10 @@ class DQN:
         self.q_target = build_network(spec)
         self.q_target.load_state_dict(self.q.state_dict())
         self.q_target.requires_grad_(False)
-        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], foreach=True)
+        # fused: one kernel over each tensor instead of ~10 passes. On this CPU the foreach path's sqrt is ~14x
+        # slower on zeros (the second moments of dead units), so the fused step is 6-13x faster for the
+        # Nature CNN's 1.6M-weight FC layer (1.1 vs 6-14 ms). Same Adam up to rounding.
+        self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
         self.updates = 0
         self.last = {}
 
@@ -200,7 +203,10 @@ def load_optimizer_state(opt, name, tensors, meta):
             if key in tensors:
                 st[k] = tensors[key]
         state[int(pid)] = st
+    impl = [{k: g.get(k) for k in ('foreach', 'fused')} for g in opt.param_groups]
     opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
+    for group, keep in zip(opt.param_groups, impl):   # this optimiser's implementation, whoever saved the state
+        group.update(keep)
 
 
 def json_tensor(obj):
