@@ -8,7 +8,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 algo=$1 env=$2 seed=$3; shift 3
-run=runs/results/$env/$algo-s$seed
+run=runs/results/$env/${RUN_NAME:-$algo-s$seed}      # RUN_NAME=...: several variants of one algo/env/seed
 latest=$run/checkpoints/latest
 args=(--algo "$algo" --seed "$seed" --run-dir "$run" --no-progress --set checkpoint_every=10000 "$@")
 if [ -f "$latest/manifest.json" ]; then
