@@ -64,7 +64,9 @@ def shared_optimizer(params, cfg):
     updates the same moment estimates (the A3C paper's 'shared RMSProp')."""
     params = list(params)
     if cfg['optimizer'] == 'adam':
-        opt = torch.optim.Adam(params, lr=cfg['lr'], eps=cfg['adam_eps'], foreach=False)
+        # fused: on this CPU torch's sqrt is ~20x slower on zeros (dead units' second moments); the fused
+        # kernel is not. Same Adam up to rounding; the state tensors below stay shared.
+        opt = torch.optim.Adam(params, lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
         keys = ('exp_avg', 'exp_avg_sq')
     elif cfg['optimizer'] == 'rmsprop':
         opt = torch.optim.RMSprop(params, lr=cfg['lr'], alpha=cfg['rmsprop_alpha'], eps=cfg['rmsprop_eps'],
