@@ -128,7 +128,6 @@ def load_policy(path):
 
 # ---- the worker: rollout, n-step returns, loss, shared-optimiser step ----
 
-@flush_denormals()
 def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
     torch.set_num_threads(1)
     seed = int(cfg['seed']) + 1000 * (rank + 1)
@@ -164,14 +163,15 @@ def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
             obs, _ = env.reset()
         returns = nstep_returns(rew_buf, done_buf, bootstrap, gamma)
 
-        loss, parts = a3c_loss(local, torch.as_tensor(np.stack(obs_buf)), torch.stack(act_buf),
-                               torch.from_numpy(returns), cfg['value_coef'], cfg['entropy_coef'])
-        local.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(local.parameters(), cfg['max_grad_norm'])
-        for lp, sp in zip(local.parameters(), shared.parameters()):
-            sp.grad = lp.grad  # this process's view of the shared params takes the local gradient
-        opt.step()
+        with flush_denormals():
+            loss, parts = a3c_loss(local, torch.as_tensor(np.stack(obs_buf)), torch.stack(act_buf),
+                                   torch.from_numpy(returns), cfg['value_coef'], cfg['entropy_coef'])
+            local.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(local.parameters(), cfg['max_grad_norm'])
+            for lp, sp in zip(local.parameters(), shared.parameters()):
+                sp.grad = lp.grad  # this process's view of the shared params takes the local gradient
+            opt.step()
         with global_step.get_lock():
             global_step.value += len(rew_buf)
         with updates.get_lock():
@@ -222,7 +222,6 @@ def _evaluate(net, cfg, eval_env, step):
     return result, rets, snapshot
 
 
-@flush_denormals()
 def train(cfg):
     torch.set_num_threads(1)
     seed = int(cfg['seed'])

@@ -1,24 +1,36 @@
-"""CPU floating-point settings of the training code (DDPG/TD3, DQN, A3C, the online learner), written once."""
+"""CPU floating-point settings of the training updates (DDPG/TD3, DQN, A3C), written once."""
 import contextlib
 
 import numpy as np
 import torch
 
+for _t in (np.float16, np.float32, np.float64):
+    np.finfo(_t)   # numpy caches these; first computed under a flush they warn "smallest subnormal is zero"
+
 
 @contextlib.contextmanager
 def flush_denormals():
-    """Flush denormals to zero while training; a context manager and a decorator.
+    """Flush denormals to zero during a network update; a context manager and a decorator.
 
     Why: Adam's second-moment estimate of a weight whose gradient stays ~0 (a dead ReLU unit) decays by
     beta2 each step into the denormal range, and x86 arithmetic on denormals is ~100x slower: in TD3 on
     Hopper the fused Adam step took 3x longer because of it. Flushing only drops values below 1.2e-38, far
-    under Adam's eps (1e-8) and any weight or activation that matters. Entered before a trainer sets its
-    thread count, so the intra-op threads it starts inherit the mode. Restored on exit, so serving code in
-    the same process (`detctl eval`, the served numpy forward) keeps IEEE behaviour."""
-    for t in (np.float16, np.float32, np.float64):
-        np.finfo(t)   # numpy caches these; computed under the flush they warn "smallest subnormal is zero"
+    under Adam's eps (1e-8) and any weight or activation that matters. Only the update runs flushed: the
+    env's physics, exploration and evaluation keep IEEE behaviour, so training sees the same MuJoCo as
+    sim_bridge and `detctl eval`. The mode is per thread and torch's intra-op threads inherit it from the
+    thread that starts them; those only ever run torch kernels. Costs ~1 us per update."""
     torch.set_flush_denormal(True)
     try:
         yield
     finally:
         torch.set_flush_denormal(False)
+
+
+def set_training_threads(threads):
+    """torch's intra-op thread count for a training process. The threads are started here, inside
+    flush_denormals, so they keep flushing (they inherit the mode and only ever run torch kernels) while the
+    calling thread flushes only during updates. In a process whose threads already exist (started by an
+    earlier parallel op) only the calling thread's updates flush: slower on denormals, same results."""
+    with flush_denormals():
+        torch.set_num_threads(int(threads))
+        torch.ones(1 << 17).mul_(2.0)   # a parallel region: starts the intra-op threads now

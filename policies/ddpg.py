@@ -23,7 +23,7 @@ from safetensors.torch import load_file, save_file
 from policies import checkpoint as ckpt
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
-from policies.cpu import flush_denormals
+from policies.cpu import flush_denormals, set_training_threads
 from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
@@ -126,6 +126,7 @@ class DDPG:
             pairs.append((self.critic2_target, self.critic2))
         return pairs
 
+    @flush_denormals()
     def update(self, batch):
         if self.fast is not None:  # same update, hand-fused (policies/fast_update.py)
             return self.fast.update(batch)
@@ -317,14 +318,13 @@ def make_eval_env(manifest, render_mode=None):
     return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
 
 
-@flush_denormals()
 def train(cfg, on_step=None):
     """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact.
 
     `pause_at` > 0: stop at the first episode end at or after that env step, leaving a resumable
     checkpoints/latest (and no final eval), so long runs can share a machine in chunks.
     `on_step(step, agent)`, if given, is called after every env step (benchmarks time the loop with it)."""
-    torch.set_num_threads(int(cfg.get('threads', 1)))
+    set_training_threads(cfg.get('threads', 1))
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
     env = make_env(cfg['env_id'], cfg.get('env_kwargs'))

@@ -26,7 +26,7 @@ from policies import atari
 from policies import checkpoint as ckpt
 from policies.buffers import ReplayBuffer
 from policies.config import ConfigError
-from policies.cpu import flush_denormals
+from policies.cpu import flush_denormals, set_training_threads
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
@@ -79,6 +79,7 @@ class DQN:
         self.updates = 0
         self.last = {}
 
+    @flush_denormals()
     def update(self, batch):
         cfg = self.cfg
         obs, act, rew, next_obs, done = (batch[k] for k in ('obs', 'act', 'rew', 'next_obs', 'done'))
@@ -259,10 +260,9 @@ def _evaluate(agent, cfg, eval_env, n_actions, step):
             'epsilon': cfg['eval_epsilon']}, rets
 
 
-@flush_denormals()
 def train(cfg):
     """Offline training loop. Checkpoints land at game boundaries; a resumed run starts a fresh game."""
-    torch.set_num_threads(int(cfg.get('threads', 1)))
+    set_training_threads(cfg.get('threads', 1))
     if cfg['loss'] not in ('huber', 'mse'):
         raise ConfigError('loss must be "huber" or "mse", got %r' % cfg['loss'])
     epsilon_at(cfg, 0, 0)  # validates the schedule before any env is built

@@ -24,7 +24,7 @@ import torch
 from policies import checkpoint as ckpt
 from policies import ddpg
 from policies.buffers import ReplayBuffer
-from policies.cpu import flush_denormals
+from policies.cpu import set_training_threads
 from policies.envs import env_spec_for, make_env
 
 ONLINE_STATE = 'online_state.json'
@@ -106,7 +106,7 @@ class OnlineLearner:
     """Replay + DDPG/TD3 agent + accounting. Not thread-safe: one thread calls insert/update/persist."""
 
     def __init__(self, cfg, utd=None):
-        torch.set_num_threads(int(cfg.get('threads', 1)))
+        set_training_threads(cfg.get('threads', 1))
         self.cfg = cfg
         seed = int(cfg['seed'])
         self.obs_dim, self.act_dim, self.low, self.high, self.spec = env_shapes(cfg['env_id'], cfg.get('env_kwargs'))
@@ -167,7 +167,6 @@ class OnlineLearner:
             return 0
         return max(0, int((self.inserted - self.learning_starts) * self.utd) - self.updates)
 
-    @flush_denormals()
     def update(self):
         self.agent.update(self.buffer.sample(self.cfg['batch_size']))
 

@@ -4,7 +4,7 @@ batch_size: 256
 buffer_size: 1000000
 checkpoint_every: 10000
 command: /work/main/detctl_ros/cli.py train --algo td3 --resume runs/parity/td3-bf16-s0/checkpoints/latest
-  --no-progress --set pause_at=280000
+  --no-progress --set pause_at=0
 critic_lr: 0.0003
 critic_weight_decay: 0.0
 env_id: Hopper-v5
@@ -24,7 +24,7 @@ log_every: 2000
 noise_anneal_steps: 0
 noise_end: 0.1
 noise_start: 0.1
-pause_at: 280000
+pause_at: 0
 policy_delay: 2
 progress: false
 resume: runs/parity/td3-bf16-s0/checkpoints/latest
