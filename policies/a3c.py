@@ -23,8 +23,8 @@ import torch.multiprocessing as mp
 from policies import atari
 from policies import checkpoint as ckpt
 from policies.cpu import flush_denormals
-from policies.dqn import (load_optimizer_state, make_eval_env as _dqn_eval_env, make_train_env, obs_kind,
-                          observation_spec, optimizer_state)
+from policies.checkpoint import load_optimizer_state, optimizer_state
+from policies.dqn import make_eval_env as _dqn_eval_env, make_train_env, obs_kind, observation_spec
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import build_network

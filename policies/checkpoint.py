@@ -231,3 +231,31 @@ def load_module_from(tensors, prefix, module, source='checkpoint'):
                 source, prefix, k, list(v.shape), list(want[k].shape)))
     module.load_state_dict(sd)
     return module
+
+
+def optimizer_state(opt, name):
+    """Adam state as flat tensors + JSON-able scalars (never pickled)."""
+    sd = opt.state_dict()
+    tensors, meta = {}, {'param_groups': sd['param_groups'], 'steps': {}}
+    for pid, st in sd['state'].items():
+        for k, v in st.items():
+            if k == 'step':
+                meta['steps'][str(pid)] = float(v)
+            else:
+                tensors['%s.%s.%s' % (name, pid, k)] = v
+    return tensors, meta
+
+
+def load_optimizer_state(opt, name, tensors, meta):
+    state = {}
+    for pid, step in meta['steps'].items():
+        st = {'step': torch.tensor(step)}
+        for k in ('exp_avg', 'exp_avg_sq', 'square_avg'):
+            key = '%s.%s.%s' % (name, pid, k)
+            if key in tensors:
+                st[k] = tensors[key]
+        state[int(pid)] = st
+    impl = [{k: g.get(k) for k in ('foreach', 'fused')} for g in opt.param_groups]
+    opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
+    for group, keep in zip(opt.param_groups, impl):   # this optimiser's implementation, whoever saved the state
+        group.update(keep)

@@ -193,31 +193,20 @@ class DDPG:
         # fp32 copies: the fast path's parameters are views into stacked tensors, which safetensors refuses
         return {k: v.detach().clone() for k, v in out.items()}
 
+    def optimizers(self):
+        return (('actor_opt', self.actor_opt), ('critic_opt', self.critic_opt))
+
     def optimizer_tensors(self):
         """Adam state as flat tensors + JSON-able scalars (no pickle)."""
         tensors, meta = {}, {}
-        for oname, opt in (('actor_opt', self.actor_opt), ('critic_opt', self.critic_opt)):
-            sd = opt.state_dict()
-            meta[oname] = {'param_groups': sd['param_groups'], 'steps': {}}
-            for pid, st in sd['state'].items():
-                for k, v in st.items():
-                    if k == 'step':
-                        meta[oname]['steps'][str(pid)] = float(v)
-                    else:
-                        tensors['%s.%s.%s' % (oname, pid, k)] = v
+        for oname, opt in self.optimizers():
+            t, meta[oname] = ckpt.optimizer_state(opt, oname)
+            tensors.update(t)
         return tensors, meta
 
     def load_optimizer_tensors(self, tensors, meta):
-        for oname, opt in (('actor_opt', self.actor_opt), ('critic_opt', self.critic_opt)):
-            state = {}
-            for pid, step in meta[oname]['steps'].items():
-                st = {'step': torch.tensor(step)}
-                for k in ('exp_avg', 'exp_avg_sq'):
-                    st[k] = tensors['%s.%s.%s' % (oname, pid, k)]
-                state[int(pid)] = st
-            opt.load_state_dict({'state': state, 'param_groups': meta[oname]['param_groups']})
-            for group in opt.param_groups:  # keep this agent's Adam implementation, whoever saved it
-                group.update({'foreach': None, 'fused': None, **self.opt_impl})
+        for oname, opt in self.optimizers():   # keeps this agent's Adam implementation, whoever saved it
+            ckpt.load_optimizer_state(opt, oname, tensors, meta[oname])
 
     def load_tensors(self, tensors, source):
         for name, m in self.modules().items():

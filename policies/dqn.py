@@ -24,6 +24,7 @@ import torch.nn.functional as F
 
 from policies import atari
 from policies import checkpoint as ckpt
+from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.buffers import ReplayBuffer
 from policies.config import ConfigError
 from policies.cpu import flush_denormals, set_training_threads
@@ -181,34 +182,6 @@ def load_policy(path, epsilon=None):
 
 
 # ---- checkpoints (weights + manifest; resume state: Adam moments, RNGs, counters, optional replay) ----
-
-def optimizer_state(opt, name):
-    """Adam state as flat tensors + JSON-able scalars (never pickled)."""
-    sd = opt.state_dict()
-    tensors, meta = {}, {'param_groups': sd['param_groups'], 'steps': {}}
-    for pid, st in sd['state'].items():
-        for k, v in st.items():
-            if k == 'step':
-                meta['steps'][str(pid)] = float(v)
-            else:
-                tensors['%s.%s.%s' % (name, pid, k)] = v
-    return tensors, meta
-
-
-def load_optimizer_state(opt, name, tensors, meta):
-    state = {}
-    for pid, step in meta['steps'].items():
-        st = {'step': torch.tensor(step)}
-        for k in ('exp_avg', 'exp_avg_sq', 'square_avg'):
-            key = '%s.%s.%s' % (name, pid, k)
-            if key in tensors:
-                st[k] = tensors[key]
-        state[int(pid)] = st
-    impl = [{k: g.get(k) for k in ('foreach', 'fused')} for g in opt.param_groups]
-    opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
-    for group, keep in zip(opt.param_groups, impl):   # this optimiser's implementation, whoever saved the state
-        group.update(keep)
-
 
 def json_tensor(obj):
     return torch.frombuffer(bytearray(json.dumps(obj).encode()), dtype=torch.uint8)
