@@ -6,6 +6,8 @@ Messages are stored as the CDR bytes received (raw subscriptions, nothing re-enc
 layout (schemas, QoS metadata) is in detctl_ros/bag.py. Each topic's type and QoS come from its publishers
 (so latched topics such as env_spec are recorded too); `TOPIC:TYPE` subscribes at once without waiting for
 a publisher. Stops on SIGINT/SIGTERM, after --duration seconds or after --max-messages messages.
+A bridge's `transitions` topic is acknowledged on `transitions_ack` like the trainer does, so a lockstep
+bridge waits for a recorder that falls behind instead of outrunning it (sim_bridge/flow.py).
 """
 import os
 import signal
@@ -54,13 +56,35 @@ def run(args):
     executor.add_node(node)
     writer = BagWriter(args.output)
     total = [0]
+    acks = {}  # transitions topic -> Acknowledger
+
+    def acknowledger(topic, type_name):
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.serialization import deserialize_message
+        from std_msgs.msg import Float64MultiArray
+        from detctl_ros.transition_msg import Acknowledger, TransitionError, unpack_transition
+        if type_name != 'std_msgs/msg/Float64MultiArray' or not topic.endswith('/transitions'):
+            return None
+        ack = Acknowledger(node, {topic: topic + '_ack'}, QoSProfile(
+            reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10))
+        acks[topic] = ack
+
+        def took(data):
+            try:
+                ack.took(topic, unpack_transition(deserialize_message(data, Float64MultiArray))['index'])
+            except TransitionError:
+                pass  # recorded as it came; only well-formed transitions carry an index to acknowledge
+        return took
 
     def subscribe(topic, type_name, infos):
         writer.add_topic(topic, type_name, [i.qos_profile for i in infos])
+        took = acknowledger(topic, type_name)
 
         def on_message(data, info, topic=topic):
             writer.write(topic, data, time.time_ns(), info.get('source_timestamp') or None)
             total[0] += 1
+            if took is not None:
+                took(data)
         node.create_subscription(message_class(type_name), topic, on_message, _subscription_qos(infos, args.depth),
                                  raw=True)
 
@@ -93,6 +117,7 @@ def run(args):
         print('[detctl] recording %s -> %s' % (', '.join('%s (%s)' % kv for kv in writer.types.items()),
                                               args.output), flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
+        node.create_timer(0.1, lambda: [a.beat() for a in acks.values()])
         while not stop and time.monotonic() < t_end and not (args.max_messages and total[0] >= args.max_messages):
             executor.spin_once(timeout_sec=0.05)
     except BagError as e:

@@ -4,13 +4,16 @@
     sim_bridge --ros-args -p model:=/path/robot.xml -p mode:=realtime -r __ns:=/env0
 
 Topics (relative, so a namespace moves them; contract in docs/topics.md): joint_states, odom (floating
-base only), effort_controller/commands (subscribed), transitions, episodes, env_spec, /clock, /diagnostics.
+base only), effort_controller/commands (subscribed), transitions, transitions_ack (subscribed), episodes,
+env_spec, /clock, /diagnostics.
 Services: reset, pause, resume (std_srvs/Trigger).
 
 Lockstep protocol: every published state stamp waits for exactly one command. The answer to a normal state
 is applied for one step; the answer to a terminal state (or to the state current when reset was called) is
 consumed without stepping, then the next episode's reset state is published. While waiting, the current
-state is republished with the same stamp so late joiners get going.
+state is republished with the same stamp so late joiners get going. Flow control (sim_bridge/flow.py): while a
+consumer of `transitions` that acknowledges on `transitions_ack` is `transitions_window` or more behind, the
+answer is held (as when paused) and applied once it caught up, so a slow trainer loses nothing.
 """
 import array
 import collections
@@ -35,6 +38,7 @@ from detctl_ros import transition_msg
 from detctl_ros.spin import spin
 from sim_bridge import spec as S
 from sim_bridge.bridge import Bridge, Sim, Throttle, episode_seed
+from sim_bridge.flow import AckWindow
 
 # ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -42,6 +46,7 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 COMMAND_QOS = STATE_QOS
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ACK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _arr(values):
@@ -98,7 +103,13 @@ class SimBridgeNode(Node):
         self.declare_parameter('base_frame', 'base_link', ParameterDescriptor(
             description='odom child_frame_id (the twist is expressed in it, REP 105)', **ro))
         self.declare_parameter('transitions_depth', 1000, ParameterDescriptor(
-            description='keep-last depth of the transitions publisher (slow trainers lose nothing)', **ro))
+            description='keep-last depth of the transitions publisher: how far DDS can repair a lost sample', **ro))
+        self.declare_parameter('transitions_window', 500, ParameterDescriptor(
+            description='lockstep: hold the next step while a consumer acknowledging on transitions_ack is this '
+                        'many transitions behind (< transitions_depth, so it loses nothing); 0 = never hold', **ro))
+        self.declare_parameter('ack_timeout', 3.0, ParameterDescriptor(
+            description='seconds without an acknowledgement after which a consumer no longer holds the bridge',
+            **ro))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages', **ro))
         p = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -121,6 +132,16 @@ class SimBridgeNode(Node):
         self.bridge = Bridge(self.sim, seed=p('seed'), command_joints=p('joints'),
                              max_effort_factor=p('max_effort_factor'))
         self.period = p('control_period') or self.sim.dt
+        window, depth = p('transitions_window'), p('transitions_depth')
+        if depth < 1:
+            raise S.SpecError(f'transitions_depth must be >= 1, not {depth}')
+        if window >= depth:
+            raise S.SpecError(f'transitions_window ({window}) must be below transitions_depth ({depth}): a '
+                              'consumer that far behind could lose samples DDS can no longer repair')
+        try:
+            self.flow = AckWindow(window, p('ack_timeout'))
+        except ValueError as e:
+            raise S.SpecError(str(e)) from e
         self.command_timeout = p('command_timeout')
         self.lockstep_timeout = p('lockstep_timeout')
         self.on_lockstep_timeout = p('on_lockstep_timeout')
@@ -132,7 +153,9 @@ class SimBridgeNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.throttle = Throttle(1.0)
         c = self.bridge.counters
-        c.update(terminal_answers=0, discarded_answers=0)
+        c.update(terminal_answers=0, discarded_answers=0, ack_holds=0, ack_expired=0, bad_acks=0)
+        self.ack_hold_s = 0.0     # lockstep: wall time spent holding for slow consumers
+        self.hold_since = None    # when the current hold began (None = not holding for a consumer)
 
         # publishers / subscriptions / services
         self.pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
@@ -146,6 +169,7 @@ class SimBridgeNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                                 self.on_command, COMMAND_QOS)
+        self.sub_ack = self.create_subscription(KeyValue, 'transitions_ack', self.on_ack, ACK_QOS)
         self.create_service(Trigger, 'reset', self.on_reset)
         self.create_service(Trigger, 'pause', self.on_pause)
         self.create_service(Trigger, 'resume', self.on_resume)
@@ -365,11 +389,46 @@ class SimBridgeNode(Node):
         if self.paused:
             self.held, self.awaiting = ctrl, False  # applied on resume
             return
+        if self.flow.full(self.bridge.index, time.monotonic()):
+            self.held, self.awaiting = ctrl, False  # applied once the slow consumer caught up
+            self.hold_since = time.monotonic()
+            self.bridge.counters['ack_holds'] += 1
+            return
         self.apply(ctrl)  # steps; commands queued meanwhile are refused before the next state goes out
+
+    def on_ack(self, msg):
+        err = self.flow.on_ack(msg.key, msg.value, time.monotonic())
+        if err:
+            self.bridge.counters['bad_acks'] += 1
+            if self.throttle.ready('bad_ack'):
+                self.get_logger().warn(f'transitions_ack: ignored {msg.key!r}={msg.value!r}: {err} '
+                                       f'[{self.bridge.counters["bad_acks"]} so far]')
+            return
+        self.release_held()
+
+    def release_held(self):
+        """Lockstep: apply the held answer once neither a pause nor a slow consumer holds it."""
+        now = time.monotonic()
+        full = self.flow.full(self.bridge.index, now)
+        for key in self.flow.expired:
+            self.bridge.counters['ack_expired'] += 1
+            self.get_logger().warn(f'transitions consumer {key} sent no acknowledgement for {self.flow.timeout:g}s: '
+                                   'no longer waiting for it (what it missed shows in its own diagnostics)')
+        self.flow.expired.clear()
+        if self.mode != 'lockstep' or self.held is None or self.paused or full:
+            return
+        if self.hold_since is not None:
+            self.ack_hold_s += now - self.hold_since
+            self.hold_since = None
+        ctrl, self.held = self.held, None
+        self.apply(ctrl)
 
     # ------------------------------------------------------------------------------------ timers
     def on_republish_tick(self):
         if not self.started or self.paused:
+            return
+        if self.held is not None:
+            self.release_held()  # a consumer that timed out no longer holds us
             return
         now = time.monotonic()
         if self.awaiting and now - self.last_publish_wall >= 0.5 * self.republish_period:
@@ -428,6 +487,11 @@ class SimBridgeNode(Node):
             c['steps_dropped'] += skip
             self.rt_next += skip * self.period
         self.cmd_since_tick = 0
+        if self.flow.full(self.bridge.index, now) and self.throttle.ready('consumer_behind'):
+            # real time cannot wait: say so before the consumer starts losing transitions
+            self.get_logger().warn(f'realtime: a transitions consumer is {self.flow.behind(self.bridge.index, now)} '
+                                   'behind (transitions_depth %d): it will lose transitions if it falls further'
+                                   % self.get_parameter('transitions_depth').value)
         for _ in range(due):
             ctrl = self.held
             if ctrl is None or now - self.held_wall > self.command_timeout:
@@ -461,7 +525,9 @@ class SimBridgeNode(Node):
             st.message += ' (paused)'
         vals = dict(self.bridge.counters)
         vals.update(episode=self.bridge.episode, step=self.bridge.step_in_episode, index=self.bridge.index,
-                    paused=int(self.paused), realtime_factor=self.rtf, realtime_factor_total=self.rtf_total,
+                    paused=int(self.paused), held_for_consumer=int(self.hold_since is not None),
+                    ack_hold_s=round(self.ack_hold_s, 3), consumers=len(self.flow.consumers),
+                    consumer_behind=self.flow.behind(self.bridge.index, time.monotonic()), realtime_factor=self.rtf, realtime_factor_total=self.rtf_total,
                     tick_late_p50_ms=float(np.percentile(late, 50) * 1e3),
                     tick_late_max_ms=float(late.max() * 1e3))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
@@ -516,8 +582,7 @@ class SimBridgeNode(Node):
         if not self.started:
             self.start()
         elif self.mode == 'lockstep' and self.held is not None:
-            ctrl, self.held = self.held, None
-            self.apply(ctrl)
+            self.release_held()
         elif self.mode == 'lockstep' and self.awaiting:
             self.publish_state(republish=True)
         response.success = True
@@ -535,7 +600,8 @@ def spin_lockstep(node, executor, stop=(), also=(), slow_period=0.02):
     (services, timers: republish, diagnostics) when idle and at least every `slow_period` seconds.
     `also`: hot subscriptions of other nodes in this process (sim_policy composes the policy this way).
     """
-    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True), *also], stop, slow_period,
+    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True), (node.sub_ack, node.on_ack), *also],
+         stop, slow_period,
          slow_period)
 
 

@@ -2,7 +2,8 @@
 
     trainer_node --ros-args -p env:=InvertedPendulum-v5 -p sources:="['/env0', '/env1']" -p run_dir:=runs/online
 
-Subscribes `<source>/transitions` for every namespace in `sources` and fills one replay buffer; learns in
+Subscribes `<source>/transitions` for every namespace in `sources` and fills one replay buffer (and says
+what it took on `<source>/transitions_ack`, so a lockstep bridge waits for it when it falls behind); learns in
 a thread of its own so the subscriptions never wait for an update; every `checkpoint_every` updates writes
 an actor checkpoint (`run_dir`/checkpoints/actor-<updates>, the offline format) and announces its path on
 `~/new_policy` (std_msgs/String, latched), which a policy_node in explore mode follows
@@ -34,6 +35,7 @@ from detctl_ros.policy_logic import RateMeter, RejectCounters
 # Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
 ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ACK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def transitions_topic(source):
@@ -122,6 +124,11 @@ class TrainerNode(Node):
             topic = transitions_topic(src)
             self.rates[src] = RateMeter(time.monotonic())
             self.create_subscription(Float64MultiArray, topic, lambda m, s=src: self.on_transition(s, m), qos)
+        # flow control: the bridges hold their next step while we are far behind (what we took, on
+        # <source>/transitions_ack), so a starved trainer loses nothing; the beat says we are alive
+        self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources},
+                                                ACK_QOS)
+        self.create_timer(0.1, self.acks.beat)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
         self.max_update_lag = int(p('max_update_lag'))
         self.paced, self.pauses = False, 0
@@ -158,6 +165,7 @@ class TrainerNode(Node):
             reason = 'non_finite' if 'NaN' in str(e) else 'malformed'
             return self.reject(source, reason, str(e))
         self.queue.append((source, tr))
+        self.acks.took(source, tr['index'])
 
     def reject(self, source, reason, detail):
         self.learner.reject(reason)

@@ -17,8 +17,10 @@ checks the labels and sizes and raises TransitionError (with what is wrong) for 
 from __future__ import annotations
 
 import array
+import os
 
 import numpy as np
+from diagnostic_msgs.msg import KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'episode', 'step', 'index',
@@ -93,3 +95,31 @@ def unpack_transition(msg) -> dict:
             and np.all(np.isfinite(out['action'])) and np.isfinite(out['reward'])):
         raise TransitionError('transition contains NaN or Inf')
     return out
+
+
+class Acknowledger:
+    """A consumer's half of the bridges' flow control (sim_bridge/flow.py). Per source: the bridge index it
+    expects next, published as diagnostic_msgs/KeyValue (key = this node and process, value = the index;
+    -1 until it took anything) on that source's `transitions_ack` every `every` transitions taken, and on
+    every `beat()` (the node's timer), which also tells the bridge the consumer is alive."""
+
+    def __init__(self, node, topics: dict, qos, every: int = 32):
+        self.key = '%s#%d' % (node.get_fully_qualified_name(), os.getpid())
+        self.pubs = {src: node.create_publisher(KeyValue, topic, qos) for src, topic in topics.items()}
+        self.next = {src: -1 for src in topics}
+        self.sent = dict(self.next)
+        self.every = every
+
+    def took(self, source, index: int):
+        self.next[source] = index + 1
+        # a bridge restart numbers from 0 again: tell it at once rather than after `every` more
+        if abs(self.next[source] - self.sent[source]) >= self.every or self.next[source] < self.sent[source]:
+            self._send(source)
+
+    def beat(self):
+        for source in self.pubs:
+            self._send(source)
+
+    def _send(self, source):
+        self.sent[source] = self.next[source]
+        self.pubs[source].publish(KeyValue(key=self.key, value=str(self.next[source])))

@@ -149,6 +149,7 @@ def test_record_a_run_every_message_round_trips_then_train_from_it(tmp_path):
         procs.pop().stop()  # the explorer: the lockstep bridge stops stepping
         probe.spin_for(1.5)
         published = probe.value(bridge_status(), 'index', int)
+        assert probe.value(bridge_status(), 'consumers', int) == 1  # the recorder acknowledges (flow control)
         assert rec.stop() == 0, rec.text()
         assert 'recorded' in rec.text()
     finally:

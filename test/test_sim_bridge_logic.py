@@ -126,3 +126,29 @@ def test_transition_message_roundtrip_and_refusals():
     broken(lambda msg: msg.data.__setitem__(14, -1.0))  # index must be a non-negative integer
     with pytest.raises(TransitionError):
         unpack_transition(Float64MultiArray())
+
+
+def test_ack_window_holds_for_the_slowest_live_consumer_and_forgets_dead_ones():
+    from sim_bridge.flow import AckWindow
+    w = AckWindow(window=10, timeout=2.0)
+    assert not w.full(100, 0.0) and w.behind(100, 0.0) == 0  # no consumer: never hold
+    assert w.on_ack('/trainer#1', '-1', 0.0) is None
+    assert not w.full(100, 0.0)  # alive but nothing taken yet: does not hold
+    w.on_ack('/trainer#1', '95', 0.0)
+    w.on_ack('/recorder#2', '80', 0.0)
+    assert w.behind(100, 0.5) == 20 and w.full(100, 0.5)  # the slowest one counts
+    w.on_ack('/recorder#2', '99', 1.0)
+    assert w.behind(100, 1.0) == 5 and not w.full(100, 1.0)
+    # a consumer heard from no more for `timeout` stops holding, and is reported once
+    assert w.full(200, 2.5) and w.expired == ['/trainer#1']  # 2.5 s silent: gone; the recorder still holds
+    assert not w.full(200, 3.5) and w.expired == ['/trainer#1', '/recorder#2']
+    # bad acknowledgements change nothing and say why
+    assert 'integer' in w.on_ack('/x#3', 'ten', 3.0) and 'negative' in w.on_ack('/x#3', '-5', 3.0)
+    assert 'empty' in w.on_ack('', '5', 3.0) and w.consumers == {}
+    w0 = AckWindow(0, 1.0)
+    w0.on_ack('/t#1', '0', 0.0)
+    assert not w0.full(10 ** 6, 0.0)  # window 0: flow control off
+    with pytest.raises(ValueError):
+        AckWindow(-1, 1.0)
+    with pytest.raises(ValueError):
+        AckWindow(5, 0.0)

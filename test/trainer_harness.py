@@ -27,8 +27,8 @@ class Proc(NodeProcess):
         super().__init__(cmd, log_dir, name or exe)
 
 
-def bridge(log_dir, ns=None, seed=0):
-    params = {'env': ENV_ID, 'seed': seed, 'mode': 'lockstep'}
+def bridge(log_dir, ns=None, seed=0, **extra):
+    params = {'env': ENV_ID, 'seed': seed, 'mode': 'lockstep', **extra}
     if ns:
         params['clock_topic'] = 'clock'  # several bridges: one clock each, in its namespace
     return Proc('sim_bridge', params=params, ns=ns, log_dir=log_dir, name='bridge' + (ns or '').replace('/', '-'))

@@ -1,0 +1,55 @@
+"""Flow control of the transitions stream: how far a lockstep bridge may run ahead of its consumers.
+
+The transitions publisher is reliable keep-last `transitions_depth`: DDS repairs a lost sample only while it
+is still in the writer's history, so a consumer more than `depth` behind (a starved trainer, a DDS repair
+waiting on the next heartbeat) would lose transitions. Consumers therefore acknowledge what they took (on
+`transitions_ack`: key = the consumer's identity, value = the bridge index it expects next, or -1 while it
+has taken nothing yet), and a lockstep bridge holds the next step while any live consumer is `window` or
+more behind. With window < depth every sample that leaves the history was already taken.
+
+A consumer that stops acknowledging for `timeout` seconds (it died, or was replaced) stops holding the
+bridge; the bridge counts it and goes on. Pure logic, no ROS: the node feeds it messages and asks.
+"""
+from __future__ import annotations
+
+
+class AckWindow:
+    def __init__(self, window: int, timeout: float):
+        if window < 0:
+            raise ValueError('transitions_window must be >= 0 (0 = no flow control), not %d' % window)
+        if timeout <= 0:
+            raise ValueError('ack_timeout must be > 0 s, not %g' % timeout)
+        self.window = int(window)
+        self.timeout = float(timeout)
+        self.consumers = {}      # key -> (next index expected, monotonic time last heard)
+        self.expired = []        # keys that timed out, for the node to log (it empties the list)
+
+    def on_ack(self, key: str, value: str, now: float) -> str | None:
+        """Take one acknowledgement; an error string (and no change) if it is not one."""
+        if not key:
+            return 'empty key'
+        try:
+            nxt = int(value)
+        except (TypeError, ValueError):
+            return 'value %r is not an integer' % (value,)
+        if nxt < -1:
+            return 'value %d is negative' % nxt
+        # the latest one counts (one consumer's acknowledgements arrive in order): after a bridge restart a
+        # consumer may briefly repeat its count from the previous session, which only means "not behind"
+        self.consumers[key] = (nxt, now)
+        return None
+
+    def _prune(self, now: float):
+        for key in [k for k, (_, t) in self.consumers.items() if now - t > self.timeout]:
+            del self.consumers[key]
+            self.expired.append(key)
+
+    def behind(self, published: int, now: float) -> int:
+        """Transitions the slowest live consumer has not taken yet (0 without consumers)."""
+        self._prune(now)
+        taken = [n for n, _ in self.consumers.values() if n >= 0]
+        return max(0, published - min(taken)) if taken else 0
+
+    def full(self, published: int, now: float) -> bool:
+        """Must a lockstep bridge hold its next step?"""
+        return self.window > 0 and self.behind(published, now) >= self.window

@@ -1,0 +1,70 @@
+"""Flow control of the transitions stream over real topics: a lockstep bridge holds its next step while an
+acknowledging consumer is `transitions_window` behind, so a consumer slower than the sim loses nothing.
+
+The consumer is this test's rclpy node, made slow on purpose (3 ms per transition, a keep-last-64 reader) and
+acknowledging with the same `Acknowledger` the trainer uses. Without flow control (window 0) the same
+consumer loses transitions: the check that the mechanism, not luck, keeps the stream whole.
+"""
+import time
+
+import pytest
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from detctl_ros.transition_msg import Acknowledger, unpack_transition
+from trainer_harness import ENV_ID, Probe, bridge, bridge_status, explorer
+
+READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
+ACK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+
+
+@pytest.fixture(scope='module')
+def actor(tmp_path_factory):
+    from policies.config import load_config
+    from policies.online import OnlineLearner
+    path = str(tmp_path_factory.mktemp('flow') / 'actor')
+    return OnlineLearner(load_config('td3', ENV_ID, sets=['hidden=[16,16]'])).save_actor(path)
+
+
+def slow_consumer_run(tmp_path, actor, window, n=600):
+    probe = Probe('slow_consumer')
+    got = []
+    acks = Acknowledger(probe.node, {'': '/transitions_ack'}, ACK_QOS, every=4)
+
+    def on_transition(msg):
+        tr = unpack_transition(msg)
+        got.append(tr['index'])
+        acks.took('', tr['index'])
+        time.sleep(0.003)  # a consumer ~3x slower than the lockstep loop
+
+    probe.node.create_subscription(Float64MultiArray, '/transitions', on_transition, READER_QOS)
+    probe.node.create_timer(0.1, acks.beat)
+    procs = [bridge(tmp_path, transitions_depth=32, transitions_window=window)]
+    try:
+        # the bridge sees this reader before anything steps, so the stream starts at index 0
+        assert probe.spin_until(lambda: probe.node.count_publishers('/transitions') > 0, 60, procs)
+        probe.spin_for(1.0)
+        procs.append(explorer(tmp_path, actor, sigma=0.8))
+        assert probe.spin_until(lambda: len(got) >= n, 120, procs), len(got)
+        procs.pop().stop()
+        probe.spin_for(1.5)  # take what is still queued, and the bridge's diagnostics
+        holds = probe.value(bridge_status(), 'ack_holds', int)
+        published = probe.value(bridge_status(), 'index', int)
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        probe.close()
+    return got, holds, published
+
+
+def test_a_slow_acknowledging_consumer_loses_nothing(tmp_path, actor):
+    got, holds, published = slow_consumer_run(tmp_path, actor, window=16)
+    assert got == list(range(len(got))), [i for a, i in zip(got, got[1:]) if i != a + 1][:10]
+    assert len(got) == published  # everything the bridge published was taken
+    assert holds > 0  # and it was the bridge's holding that made it so: the consumer was slower
+
+
+def test_without_flow_control_the_same_consumer_loses_transitions(tmp_path, actor):
+    got, holds, published = slow_consumer_run(tmp_path, actor, window=0)
+    assert holds == 0
+    assert published > len(got) and got != list(range(len(got))), (published, len(got))
