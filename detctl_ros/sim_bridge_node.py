@@ -107,9 +107,9 @@ class SimBridgeNode(Node):
         self.declare_parameter('transitions_window', 500, ParameterDescriptor(
             description='lockstep: hold the next step while a consumer acknowledging on transitions_ack is this '
                         'many transitions behind (< transitions_depth, so it loses nothing); 0 = never hold', **ro))
-        self.declare_parameter('ack_timeout', 3.0, ParameterDescriptor(
-            description='seconds without an acknowledgement after which a consumer no longer holds the bridge',
-            **ro))
+        self.declare_parameter('ack_timeout', 10.0, ParameterDescriptor(
+            description='seconds without an acknowledgement after which a consumer no longer holds the bridge '
+                        '(one that exits stops holding at once)', **ro))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages', **ro))
         p = lambda name: self.get_parameter(name).value  # noqa: E731
@@ -409,11 +409,13 @@ class SimBridgeNode(Node):
     def release_held(self):
         """Lockstep: apply the held answer once neither a pause nor a slow consumer holds it."""
         now = time.monotonic()
+        if self.flow.consumers and not self.sub_ack.get_publisher_count():
+            self.flow.forget()  # every acknowledging consumer left the graph
         full = self.flow.full(self.bridge.index, now)
         for key in self.flow.expired:
             self.bridge.counters['ack_expired'] += 1
-            self.get_logger().warn(f'transitions consumer {key} sent no acknowledgement for {self.flow.timeout:g}s: '
-                                   'no longer waiting for it (what it missed shows in its own diagnostics)')
+            self.get_logger().warn(f'transitions consumer {key} left or sent no acknowledgement for '
+                                   f'{self.flow.timeout:g}s: no longer waiting for it')
         self.flow.expired.clear()
         if self.mode != 'lockstep' or self.held is None or self.paused or full:
             return

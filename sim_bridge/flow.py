@@ -7,8 +7,9 @@ waiting on the next heartbeat) would lose transitions. Consumers therefore ackno
 has taken nothing yet), and a lockstep bridge holds the next step while any live consumer is `window` or
 more behind. With window < depth every sample that leaves the history was already taken.
 
-A consumer that stops acknowledging for `timeout` seconds (it died, or was replaced) stops holding the
-bridge; the bridge counts it and goes on. Pure logic, no ROS: the node feeds it messages and asks.
+A consumer that stops acknowledging for `timeout` seconds (it hangs, or was replaced) stops holding the
+bridge, and when no acknowledging publisher is matched any more (it exited) the bridge forgets them all at
+once; the bridge counts them and goes on. Pure logic, no ROS: the node feeds it messages and asks.
 """
 from __future__ import annotations
 
@@ -38,6 +39,11 @@ class AckWindow:
         # consumer may briefly repeat its count from the previous session, which only means "not behind"
         self.consumers[key] = (nxt, now)
         return None
+
+    def forget(self):
+        """Every consumer is gone (none is matched any more): stop waiting at once, not after `timeout`."""
+        self.expired.extend(self.consumers)
+        self.consumers.clear()
 
     def _prune(self, now: float):
         for key in [k for k, (_, t) in self.consumers.items() if now - t > self.timeout]:

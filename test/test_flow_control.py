@@ -3,7 +3,8 @@ acknowledging consumer is `transitions_window` behind, so a consumer slower than
 
 The consumer is this test's rclpy node, made slow on purpose (3 ms per transition, a keep-last-64 reader) and
 acknowledging with the same `Acknowledger` the trainer uses. Without flow control (window 0) the same
-consumer loses transitions: the check that the mechanism, not luck, keeps the stream whole.
+consumer loses transitions: the check that the mechanism, not luck, keeps the stream whole. A consumer that
+gets stuck holds the bridge while it lives, and stops holding it as soon as it exits.
 """
 import time
 
@@ -68,3 +69,45 @@ def test_without_flow_control_the_same_consumer_loses_transitions(tmp_path, acto
     got, holds, published = slow_consumer_run(tmp_path, actor, window=0)
     assert holds == 0
     assert published > len(got) and got != list(range(len(got))), (published, len(got))
+
+
+def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
+    consumer, watcher = Probe('stuck_consumer'), Probe('bridge_watcher')
+    acks = Acknowledger(consumer.node, {'': '/transitions_ack'}, ACK_QOS, every=4)
+    got = []
+
+    def on_transition(msg):
+        if len(got) < 200:  # takes 200, then is stuck: alive (it still beats) but takes nothing more
+            got.append(unpack_transition(msg)['index'])
+            acks.took('', got[-1])
+
+    consumer.node.create_subscription(Float64MultiArray, '/transitions', on_transition, READER_QOS)
+    consumer.node.create_timer(0.1, acks.beat)
+    procs = [bridge(tmp_path, transitions_depth=32, transitions_window=16, ack_timeout=30.0)]
+    closed = False
+    try:
+        assert consumer.spin_until(lambda: consumer.node.count_publishers('/transitions') > 0, 60, procs)
+        consumer.spin_for(1.0)
+        procs.append(explorer(tmp_path, actor, sigma=0.8))
+        status = bridge_status()
+        held = lambda: watcher.value(status, 'held_for_consumer', int) == 1  # noqa: E731
+
+        def both():
+            consumer.executor.spin_once(timeout_sec=0.01)
+            return held()
+        assert watcher.spin_until(both, 60, procs), watcher.diag.get(status)
+        consumer.spin_for(2.0)  # still alive and beating: the bridge keeps waiting, however long
+        watcher.spin_for(1.5)
+        assert held() and watcher.value(status, 'index', int) <= 200 + 16 + 1, watcher.diag.get(status)
+        consumer.close()  # it exits: the bridge stops waiting at once, long before ack_timeout (30 s)
+        closed = True
+        t0 = time.monotonic()
+        assert watcher.spin_until(lambda: (watcher.value(status, 'index', int) or 0) > 2000, 20, procs), \
+            watcher.diag.get(status)
+        assert time.monotonic() - t0 < 15 and watcher.value(status, 'ack_expired', int) == 1
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        if not closed:
+            consumer.close()
+        watcher.close()

@@ -145,6 +145,9 @@ def test_ack_window_holds_for_the_slowest_live_consumer_and_forgets_dead_ones():
     # bad acknowledgements change nothing and say why
     assert 'integer' in w.on_ack('/x#3', 'ten', 3.0) and 'negative' in w.on_ack('/x#3', '-5', 3.0)
     assert 'empty' in w.on_ack('', '5', 3.0) and w.consumers == {}
+    w.on_ack('/t#4', '5', 4.0)
+    w.forget()  # no acknowledging publisher matched any more: stop waiting at once
+    assert not w.full(200, 4.0) and w.expired[-1] == '/t#4'
     w0 = AckWindow(0, 1.0)
     w0.on_ack('/t#1', '0', 0.0)
     assert not w0.full(10 ** 6, 0.0)  # window 0: flow control off
