@@ -1,0 +1,48 @@
+"""Deterministic `detctl eval` (10 episodes, seeds 0-9, the RESULTS.md protocol) of the `best` and `final`
+checkpoints of every seed-ablation run that exists (results/ablations.sh), into results/ablations/evals.json,
+and a table on stdout. The training-time evaluations in evals.csv use held-out seeds 10000+ instead.
+
+    .venv/bin/python results/ablations_eval.py
+"""
+import json
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUNS = [('Hopper-v5', 'ddpg-seed-C10-s0'), ('Hopper-v5', 'ddpg-seed-C50-s0'),
+        ('HalfCheetah-v5', 'ddpg-seed-plain-s0'), ('HalfCheetah-v5', 'ddpg-seed-delayed-smooth-s0'),
+        ('HalfCheetah-v5', 'ddpg-seed-wd0.0002-s0'), ('HalfCheetah-v5', 'ddpg-seed-wd0.001-s0'),
+        ('Hopper-v5', 'a3c-s0')]
+
+
+def detctl_eval(path):
+    out = subprocess.run([os.path.join(ROOT, '.venv', 'bin', 'detctl'), 'eval', path, '--episodes', '10', '--json'],
+                         capture_output=True, text=True, cwd=ROOT, env=dict(os.environ, OMP_NUM_THREADS='1'))
+    if out.returncode != 0:
+        raise RuntimeError('detctl eval %s failed:\n%s' % (path, out.stderr[-2000:]))
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    return {'mean': d['mean'], 'std': d['std'], 'returns': d['returns']}
+
+
+def main():
+    dest = os.path.join(ROOT, 'results', 'ablations', 'evals.json')
+    results = json.load(open(dest)) if os.path.exists(dest) else {}
+    for env, run in RUNS:
+        for ckpt in ('best', 'final'):
+            path = os.path.join('runs', 'results', env, run, ckpt)
+            if not os.path.exists(os.path.join(ROOT, path, 'manifest.json')):
+                continue
+            step = json.load(open(os.path.join(ROOT, path, 'manifest.json'))).get('env_steps')
+            results['%s/%s/%s' % (env, run, ckpt)] = dict(detctl_eval(path), env_steps=step)
+    os.makedirs(os.path.dirname(dest), exist_ok=True)
+    with open(dest + '.tmp', 'w') as f:
+        json.dump(results, f, indent=1, sort_keys=True)
+    os.replace(dest + '.tmp', dest)
+    for key, r in sorted(results.items()):
+        print('%-55s %9.1f ± %7.1f  (env steps %s)' % (key, r['mean'], r['std'], r['env_steps']))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
