@@ -70,7 +70,7 @@ class RunLogger:
         # A live bar on a terminal; in logs (CI, background runs) a plain line every 30 s instead.
         self.tty = progress and sys.stderr.isatty()
         self.line_every = 30.0
-        self._last_line = time.time()
+        self._last_line = (time.time(), start_step, 0)
         if self.tty:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=start_step, unit='step', dynamic_ncols=True, file=sys.stderr)
@@ -108,8 +108,12 @@ class RunLogger:
         if self.bar:
             self.bar.n = step
             self.bar.set_postfix_str(text, refresh=True)
-        elif self.line_every and now - self._last_line >= self.line_every:
-            self._last_line = now
+        elif self.line_every and now - self._last_line[0] >= self.line_every:
+            # rates over the whole interval since the last line: the bar's 0.5 s window would often be the
+            # one an evaluation just ran in, and print a tenth of the real rate
+            t, s, u = self._last_line
+            self._last_line = (now, step, updates)
+            text = '%.0f steps/s %.0f upd/s return %.1f' % ((step - s) / (now - t), (updates - u) / (now - t), recent)
             print('[progress] step %d/%d  %s' % (step, self.total_steps, text), file=sys.stderr, flush=True)
 
     def close(self):

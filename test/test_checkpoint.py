@@ -119,3 +119,22 @@ def test_shipped_actor_is_actor_only_and_acts_identically(tmp_path):
     obs = np.linspace(-1, 1, 5)
     assert load_actor(out).act(obs).tobytes() == load_actor(path).act(obs).tobytes()
     assert oct(os.stat(os.path.join(out, 'weights.safetensors')).st_mode & 0o777) == '0o644'
+
+
+def test_progress_lines_report_the_rate_over_the_whole_interval(tmp_path, monkeypatch, capsys):
+    # In logs (no tty) a line every 30 s: its rate must cover those 30 s, not the last 0.5 s (an evaluation
+    # that just paused training would otherwise show as a tenth of the real rate).
+    from policies import logger as L
+    clock = [1000.0]
+    monkeypatch.setattr(L.time, 'time', lambda: clock[0])
+    log = L.RunLogger(str(tmp_path), {'algo': 'td3'}, total_steps=10 ** 6, tensorboard=False, progress=False)
+    step = 0
+    for _ in range(290):      # 29 s of training at 100 steps/s ...
+        clock[0] += 0.1
+        step += 10
+        log.progress(step, step)
+    clock[0] += 1.5           # ... then a 1.5 s evaluation without steps
+    log.progress(step + 1, step + 1)
+    log.close()
+    line = [x for x in capsys.readouterr().err.splitlines() if x.startswith('[progress]')][-1]
+    assert ' 95 steps/s' in line, line  # 2901 steps in 30.5 s; the last window alone would say 1 step/s
