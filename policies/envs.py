@@ -7,7 +7,24 @@ def make_env(env_id, env_kwargs=None, render_mode=None):
     kwargs = dict(env_kwargs or {})
     if render_mode:
         kwargs['render_mode'] = render_mode
-    return gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
+    if render_mode:
+        follow_with_track_camera(env)
+    return env
+
+
+def follow_with_track_camera(env):
+    """Render MuJoCo envs through the model's own `track` camera (it follows the body's centre of mass).
+    Gymnasium 1.x renders with a free camera at the default config instead, which stays where the episode
+    began: a hopper or an ant walks out of the picture within a few hundred steps."""
+    renderer = getattr(env.unwrapped, 'mujoco_renderer', None)
+    model = getattr(env.unwrapped, 'model', None)
+    if renderer is None or model is None:
+        return
+    import mujoco
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, 'track')
+    if cam >= 0:
+        renderer.camera_id = cam
 
 
 def generic_spec(env):

@@ -213,3 +213,17 @@ def test_unknown_layout_is_marked_not_guessed():
     o = S.env_spec('Humanoid-v4', {})['observation_spec']
     assert o['dim'] == 376 and not o['ros_observable'] and o['layout'].startswith('unknown')
     assert S.env_spec('Ant-v4', {})['observation_spec']['ros_observable']  # v4 Ant: qpos/qvel only
+
+
+def test_rendered_envs_follow_the_body_with_the_models_track_camera():
+    # frame strips and `detctl eval --video`: Gymnasium's default free camera stays where the episode began
+    import mujoco
+    from policies.envs import make_env
+    for env_id in ('Hopper-v5', 'Ant-v5'):
+        env = make_env(env_id, render_mode='rgb_array')
+        u = env.unwrapped
+        assert u.mujoco_renderer.camera_id == mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_CAMERA, 'track') >= 0
+        env.close()
+    env = make_env('Hopper-v5')  # no rendering: untouched
+    assert env.unwrapped.mujoco_renderer.camera_id == -1
+    env.close()
