@@ -300,7 +300,8 @@ class TrainerNode(Node):
             r = list(s.returns) if s else []
             sv = {'topic': transitions_topic(src), 'transitions_per_s': '%.1f' % self.rates[src].rate(now),
                   'received': s.received if s else 0, 'published': s.published if s else 0,
-                  'missing': s.missing if s else 0, 'gaps': s.gaps if s else 0,
+                  'missing': s.missing if s else 0, 'before_join': s.before_join if s else 0,
+                  'gaps': s.gaps if s else 0,
                   'restarts': s.restarts if s else 0, 'episodes': s.episodes if s else 0,
                   'recent_return_mean': '%.2f' % (sum(r) / len(r)) if r else 'nan'}
             ss = DiagnosticStatus(name='%s: source %s' % (fqn, src or '/'), hardware_id='detctl_ros', values=[

@@ -35,13 +35,16 @@ ACTION_TOLERANCE = 1e-6  # the bridge reports the clamped ctrl; anything beyond 
 
 class SourceStats:
     """Accounting of one stream, from its own counters. `index` counts the bridge's transitions over all
-    episodes, so after the first one we know how many it has published: published = index + 1."""
+    episodes, so after the first one we know how many it has published: published = index + 1. What went by
+    before the first transition we received from a bridge session (the bridge stepped before it discovered
+    us) is `before_join`, not `missing`: `missing` is only what the stream skipped once we were in it."""
 
     def __init__(self, returns_kept=20):
         self.received = 0          # accepted into replay
         self.published = 0         # the bridge's count as the stream tells it (last index + 1)
         self.next_index = None     # index we expect next
-        self.missing = 0           # transitions the stream skipped over (published, never received)
+        self.missing = 0           # transitions the stream skipped over after we joined it (lost)
+        self.before_join = 0       # transitions a bridge session produced before the first we received
         self.gaps = 0              # how many jumps
         self.restarts = 0          # index went back to 0: the bridge was restarted
         self.base = 0              # transitions published by earlier sessions of the bridge
@@ -61,10 +64,11 @@ class SourceStats:
             self.restarts += 1          # a new bridge session numbers from 0 again
             self.base += self.next_index
             self.next_index = None
-        expected = 0 if self.next_index is None else self.next_index
-        if index > expected:            # jumped: published but never received (or sent before we listened)
+        if self.next_index is None:     # our first transition of this bridge session
+            self.before_join += index
+        elif index > self.next_index:   # jumped: published while we were listening, never received
             self.gaps += 1
-            self.missing += index - expected
+            self.missing += index - self.next_index
         self.next_index = index + 1
         self.published = self.base + index + 1
         self.received += 1
@@ -75,8 +79,8 @@ class SourceStats:
             self.ep_return = 0.0
 
     def state(self):
-        out = {k: getattr(self, k) for k in ('received', 'published', 'next_index', 'missing', 'gaps', 'restarts',
-                                             'base', 'episodes', 'ep_return')}
+        out = {k: getattr(self, k) for k in ('received', 'published', 'next_index', 'missing', 'before_join', 'gaps',
+                                             'restarts', 'base', 'episodes', 'ep_return')}
         out['returns'] = list(self.returns)
         return out
 

@@ -60,15 +60,17 @@ def slow_consumer_run(tmp_path, actor, window, n=600):
 
 def test_a_slow_acknowledging_consumer_loses_nothing(tmp_path, actor):
     got, holds, published = slow_consumer_run(tmp_path, actor, window=16)
-    assert got == list(range(len(got))), [i for a, i in zip(got, got[1:]) if i != a + 1][:10]
-    assert len(got) == published  # everything the bridge published was taken
+    # from the first one it received (the bridge may step a little before it discovers this reader) on,
+    # every index, and everything the bridge published
+    assert got == list(range(got[0], got[0] + len(got))), [i for a, i in zip(got, got[1:]) if i != a + 1][:10]
+    assert got[0] + len(got) == published
     assert holds > 0  # and it was the bridge's holding that made it so: the consumer was slower
 
 
 def test_without_flow_control_the_same_consumer_loses_transitions(tmp_path, actor):
     got, holds, published = slow_consumer_run(tmp_path, actor, window=0)
     assert holds == 0
-    assert published > len(got) and got != list(range(len(got))), (published, len(got))
+    assert published > got[0] + len(got) and got != list(range(got[0], got[0] + len(got))), (published, len(got))
 
 
 def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
@@ -98,7 +100,8 @@ def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
         assert watcher.spin_until(both, 60, procs), watcher.diag.get(status)
         consumer.spin_for(2.0)  # still alive and beating: the bridge keeps waiting, however long
         watcher.spin_for(1.5)
-        assert held() and watcher.value(status, 'index', int) <= 200 + 16 + 1, watcher.diag.get(status)
+        # held at the window: at most 16 past what the consumer acknowledged (+1: the step in flight)
+        assert held() and watcher.value(status, 'index', int) <= got[-1] + 1 + 16 + 1, (got[-1], watcher.diag.get(status))
         consumer.close()  # it exits: the bridge stops waiting at once, long before ack_timeout (30 s)
         closed = True
         t0 = time.monotonic()

@@ -52,8 +52,9 @@ def test_source_stats_gaps_late_join_and_restart():
     s.take(tr(1))
     assert (s.restarts, s.received, s.published, s.missing) == (1, 7, 9, 2)
     late = SourceStats()
-    late.take(tr(10))  # subscribed after 10 transitions had gone by
-    assert (late.received, late.published, late.missing) == (1, 11, 10)
+    late.take(tr(10))  # subscribed after 10 transitions had gone by: not lost by us, counted apart
+    late.take(tr(12))  # ... then one lost while subscribed
+    assert (late.received, late.published, late.before_join, late.missing, late.gaps) == (2, 13, 10, 1, 1)
     ep = SourceStats()
     for i in range(3):
         ep.take(tr(i, reward=2.0, terminated=(i == 2)))
