@@ -59,14 +59,12 @@ def run(args):
     acks = {}  # transitions topic -> Acknowledger
 
     def acknowledger(topic, type_name):
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.serialization import deserialize_message
         from std_msgs.msg import Float64MultiArray
         from detctl_ros.transition_msg import Acknowledger, TransitionError, unpack_transition
         if type_name != 'std_msgs/msg/Float64MultiArray' or not topic.endswith('/transitions'):
             return None
-        ack = Acknowledger(node, {topic: topic + '_ack'}, QoSProfile(
-            reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10))
+        ack = Acknowledger(node, {topic: topic + '_ack'})
         acks[topic] = ack
 
         def took(data):

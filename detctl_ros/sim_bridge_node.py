@@ -46,7 +46,6 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 COMMAND_QOS = STATE_QOS
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ACK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _arr(values):
@@ -169,7 +168,7 @@ class SimBridgeNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                                 self.on_command, COMMAND_QOS)
-        self.sub_ack = self.create_subscription(KeyValue, 'transitions_ack', self.on_ack, ACK_QOS)
+        self.sub_ack = self.create_subscription(KeyValue, 'transitions_ack', self.on_ack, transition_msg.ACK_QOS)
         self.create_service(Trigger, 'reset', self.on_reset)
         self.create_service(Trigger, 'pause', self.on_pause)
         self.create_service(Trigger, 'resume', self.on_resume)

@@ -35,7 +35,6 @@ from detctl_ros.policy_logic import RateMeter, RejectCounters
 # Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
 ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-ACK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 def transitions_topic(source):
@@ -126,8 +125,7 @@ class TrainerNode(Node):
             self.create_subscription(Float64MultiArray, topic, lambda m, s=src: self.on_transition(s, m), qos)
         # flow control: the bridges hold their next step while we are far behind (what we took, on
         # <source>/transitions_ack), so a starved trainer loses nothing; the beat says we are alive
-        self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources},
-                                                ACK_QOS)
+        self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources})
         self.create_timer(0.1, self.acks.beat)
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
         self.max_update_lag = int(p('max_update_lag'))

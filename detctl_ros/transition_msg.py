@@ -21,11 +21,16 @@ import os
 
 import numpy as np
 from diagnostic_msgs.msg import KeyValue
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'episode', 'step', 'index',
           'stamp_ns')
 SCALARS = FIELDS[2:3] + FIELDS[4:]
+
+
+# transitions_ack, both ends (acknowledgements only move a count forward: the latest few are enough)
+ACK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 class TransitionError(ValueError):
@@ -103,7 +108,7 @@ class Acknowledger:
     -1 until it took anything) on that source's `transitions_ack` every `every` transitions taken, and on
     every `beat()` (the node's timer), which also tells the bridge the consumer is alive."""
 
-    def __init__(self, node, topics: dict, qos, every: int = 32):
+    def __init__(self, node, topics: dict, qos=ACK_QOS, every: int = 32):
         self.key = '%s#%d' % (node.get_fully_qualified_name(), os.getpid())
         self.pubs = {src: node.create_publisher(KeyValue, topic, qos) for src, topic in topics.items()}
         self.next = {src: -1 for src in topics}

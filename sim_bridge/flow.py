@@ -57,5 +57,5 @@ class AckWindow:
         return max(0, published - min(taken)) if taken else 0
 
     def full(self, published: int, now: float) -> bool:
-        """Must a lockstep bridge hold its next step?"""
-        return self.window > 0 and self.behind(published, now) >= self.window
+        """Must a lockstep bridge hold its next step? (asked on every command: cheap without consumers)"""
+        return self.window > 0 and bool(self.consumers) and self.behind(published, now) >= self.window

@@ -16,7 +16,6 @@ from detctl_ros.transition_msg import Acknowledger, unpack_transition
 from trainer_harness import ENV_ID, Probe, bridge, bridge_status, explorer
 
 READER_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=64)
-ACK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 
 
 @pytest.fixture(scope='module')
@@ -30,7 +29,7 @@ def actor(tmp_path_factory):
 def slow_consumer_run(tmp_path, actor, window, n=600):
     probe = Probe('slow_consumer')
     got = []
-    acks = Acknowledger(probe.node, {'': '/transitions_ack'}, ACK_QOS, every=4)
+    acks = Acknowledger(probe.node, {'': '/transitions_ack'}, every=4)
 
     def on_transition(msg):
         tr = unpack_transition(msg)
@@ -75,7 +74,7 @@ def test_without_flow_control_the_same_consumer_loses_transitions(tmp_path, acto
 
 def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
     consumer, watcher = Probe('stuck_consumer'), Probe('bridge_watcher')
-    acks = Acknowledger(consumer.node, {'': '/transitions_ack'}, ACK_QOS, every=4)
+    acks = Acknowledger(consumer.node, {'': '/transitions_ack'}, every=4)
     got = []
 
     def on_transition(msg):
