@@ -64,7 +64,6 @@ class RunLogger:
         self.t0 = time.time()
         self.start_step = start_step
         self._last = (time.time(), start_step, 0)
-        self._rates = (0.0, 0.0)
         self.bar = None
         self.total_steps = total_steps
         # A live bar on a terminal; in logs (CI, background runs) a plain line every 30 s instead.
@@ -96,25 +95,25 @@ class RunLogger:
             self.tb.add_scalar('eval/return', mean, step)
 
     def progress(self, step, updates):
-        """Called every step; cheap except every ~0.5 s."""
+        """Called every step; cheap except every ~0.5 s (bar) or every `line_every` s (plain lines in logs)."""
         now = time.time()
-        t, s, u = self._last
-        if now - t < 0.5:
-            return
-        self._rates = ((step - s) / (now - t), (updates - u) / (now - t))
-        self._last = (now, step, updates)
-        recent = sum(self.recent) / len(self.recent) if self.recent else float('nan')
-        text = '%.0f steps/s %.0f upd/s return %.1f' % (self._rates[0], self._rates[1], recent)
+        recent = lambda: sum(self.recent) / len(self.recent) if self.recent else float('nan')  # noqa: E731
         if self.bar:
+            t, s, u = self._last
+            if now - t < 0.5:
+                return
+            self._last = (now, step, updates)
             self.bar.n = step
-            self.bar.set_postfix_str(text, refresh=True)
+            self.bar.set_postfix_str('%.0f steps/s %.0f upd/s return %.1f' % (
+                (step - s) / (now - t), (updates - u) / (now - t), recent()), refresh=True)
         elif self.line_every and now - self._last_line[0] >= self.line_every:
-            # rates over the whole interval since the last line: the bar's 0.5 s window would often be the
-            # one an evaluation just ran in, and print a tenth of the real rate
+            # rates over the whole interval since the last line: a short window would often be the one an
+            # evaluation just ran in, and print a tenth of the real rate
             t, s, u = self._last_line
             self._last_line = (now, step, updates)
-            text = '%.0f steps/s %.0f upd/s return %.1f' % ((step - s) / (now - t), (updates - u) / (now - t), recent)
-            print('[progress] step %d/%d  %s' % (step, self.total_steps, text), file=sys.stderr, flush=True)
+            print('[progress] step %d/%d  %.0f steps/s %.0f upd/s return %.1f' % (
+                step, self.total_steps, (step - s) / (now - t), (updates - u) / (now - t), recent()),
+                file=sys.stderr, flush=True)
 
     def close(self):
         for c in (self.episodes, self.losses, self.evals):
