@@ -7,16 +7,16 @@
 set -u
 cd "$(dirname "$0")/.."
 SHORT=(--set learning_starts=10000 --set eps_fraction=0.2 --set eval_episodes=5 --set tensorboard=false)
-run() {  # game steps
-  local game=$1 steps=$2
+run() {  # game steps [extra detctl train args...]
+  local game=$1 steps=$2; shift 2
   if [ -e "runs/results/$game/dddqn-s0/final/manifest.json" ]; then
     echo "== $game: done ($(date -u +%H:%M))"; return
   fi
   echo "== $game: $steps agent steps ($(date -u +%H:%M))"
   results/train.sh dddqn "$game" 0 --set total_steps="$steps" --set eval_every=$((steps / 5)) \
-    --set checkpoint_every=$((steps / 20)) "${SHORT[@]}"
+    --set checkpoint_every=$((steps / 20)) "${SHORT[@]}" "$@"
 }
 run VideoPinballNoFrameskip-v4 100000    # RAM observations (MLP 512-256-256, as the seed)
 run BoxingNoFrameskip-v4 100000
 run BreakoutNoFrameskip-v4 100000
-run PongNoFrameskip-v4 1000000
+run PongNoFrameskip-v4 1000000 --set eps_fraction=0.1   # epsilon down over 100k steps (400k frames)
