@@ -182,6 +182,8 @@ class SimBridgeNode(Node):
         self.msg_clock = Clock()
         obs_dim = int(self.sim.observation_spec['dim'])
         self.msg_transition = transition_msg.make_transition_msg(obs_dim, self.sim.nu)
+        # this process's id on the transition stream: consumers tell a restart from old data by it
+        self.session = transition_msg.new_session()
 
         # stepping state
         self.started = False      # first state published
@@ -209,7 +211,8 @@ class SimBridgeNode(Node):
         self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
         self.get_logger().info(
             f'{self.sim.name}: {self.mode}, dt={self.sim.dt:g}s, period={self.period:g}s, '
-            f'joints={self.sim.joint_names}, commands={self.bridge.command_joints}, seed={self.bridge.seed}'
+            f'joints={self.sim.joint_names}, commands={self.bridge.command_joints}, seed={self.bridge.seed}, '
+            f'session={self.session}'
             + (', paused' if self.paused else ''))
         if not self.paused:
             self.start()
@@ -231,6 +234,7 @@ class SimBridgeNode(Node):
                'dt': self.sim.dt, 'control_period': self.period,
                'max_episode_steps': self.sim.max_episode_steps, 'joint_states': self.sim.joint_names,
                'command_joints': self.bridge.command_joints, 'transition_fields': list(transition_msg.FIELDS),
+               'session': self.session,
                'observation_labels': S.observation_labels(self.sim.observation_spec), **self.sim.spec}
         self.pub_spec.publish(String(data=json.dumps(doc)))
 
@@ -270,7 +274,7 @@ class SimBridgeNode(Node):
             return
         transition_msg.pack_into(self.msg_transition, tr['obs'], tr['action'], tr['reward'], tr['next_obs'],
                                  tr['terminated'], tr['truncated'], tr['episode'], tr['step'], tr['index'],
-                                 tr['stamp_ns'])
+                                 tr['stamp_ns'], self.session)
         self.pub_transitions.publish(self.msg_transition)
 
     def publish_episode(self, reason, terminated=False, truncated=False):

@@ -4,12 +4,16 @@ One message per control step. `layout.dim` lists the segments laid end to end in
 (label, size, stride=size), in this order:
 
     obs[n] action[m] reward[1] next_obs[n] terminated[1] truncated[1] episode[1] step[1] index[1] stamp_ns[1]
+    session[1]
 
 - `action` is what the bridge actually applied, in MuJoCo ctrl units (= the Gymnasium action space),
   after the effort -> ctrl conversion and clamping.
 - `terminated` / `truncated` are 0.0 or 1.0 (Gymnasium's meaning), `episode` the bridge's episode count,
   `step` the step within the episode, `index` the bridge's transition counter over all episodes (a consumer
-  sees a gap as a jump in it), `stamp_ns` the sim time of next_obs in nanoseconds (exact in float64).
+  sees a gap as a jump in it), `stamp_ns` the sim time of next_obs in nanoseconds (exact in float64),
+  `session` a random integer in [1, 2**48) drawn when the bridge process starts, so a consumer tells a
+  restarted bridge (whose index starts again) from an old message whatever index it first receives.
+  Messages without the `session` segment (bags recorded before it) still unpack, with session 0 (unknown).
 
 `ros2 topic echo` shows the labels and sizes, so a consumer needs no side knowledge; `unpack_transition`
 checks the labels and sizes and raises TransitionError (with what is wrong) for anything malformed.
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 import array
 import os
+import secrets
 
 import numpy as np
 from diagnostic_msgs.msg import KeyValue
@@ -25,8 +30,15 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
 FIELDS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'episode', 'step', 'index',
-          'stamp_ns')
+          'stamp_ns', 'session')
+LEGACY_FIELDS = FIELDS[:-1]     # before `session` was added
 SCALARS = FIELDS[2:3] + FIELDS[4:]
+SESSION_BITS = 48               # float64 holds it exactly
+
+
+def new_session() -> int:
+    """A bridge session id: random, non-zero (0 means unknown)."""
+    return 1 + secrets.randbelow(2 ** SESSION_BITS - 1)
 
 
 # transitions_ack, both ends (acknowledgements only move a count forward: the latest few are enough)
@@ -38,7 +50,7 @@ class TransitionError(ValueError):
 
 
 def segment_sizes(obs_dim: int, act_dim: int):
-    return [obs_dim, act_dim, 1, obs_dim, 1, 1, 1, 1, 1, 1]
+    return [obs_dim, act_dim, 1, obs_dim, 1, 1, 1, 1, 1, 1, 1]
 
 
 def make_layout(obs_dim: int, act_dim: int) -> MultiArrayLayout:
@@ -54,35 +66,37 @@ def make_transition_msg(obs_dim: int, act_dim: int) -> Float64MultiArray:
     return msg
 
 
-def pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns):
+def pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns, session=0):
     buf = np.concatenate([obs, action, (reward,), next_obs,
-                          (float(terminated), float(truncated), episode, step, index, stamp_ns)])
+                          (float(terminated), float(truncated), episode, step, index, stamp_ns, session)])
     msg.data = array.array('d', buf.astype(np.float64, copy=False).tobytes())
     return msg
 
 
-def pack_transition(obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns=0):
+def pack_transition(obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns=0,
+                    session=0):
     obs = np.asarray(obs, dtype=np.float64)
     action = np.asarray(action, dtype=np.float64)
     msg = make_transition_msg(len(obs), len(action))
-    return pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns)
+    return pack_into(msg, obs, action, reward, next_obs, terminated, truncated, episode, step, index, stamp_ns,
+                     session)
 
 
 def unpack_transition(msg) -> dict:
     """Float64MultiArray -> dict of numpy arrays / Python scalars; TransitionError if malformed."""
-    labels = [d.label for d in msg.layout.dim]
-    if tuple(labels) != FIELDS:
-        raise TransitionError(f'transition layout labels {labels} != {list(FIELDS)}')
+    labels = tuple(d.label for d in msg.layout.dim)
+    if labels not in (FIELDS, LEGACY_FIELDS):
+        raise TransitionError(f'transition layout labels {list(labels)} != {list(FIELDS)}')
     sizes = [int(d.size) for d in msg.layout.dim]
-    if sizes[1] < 1 or sizes[0] < 1 or sizes[0] != sizes[3] or any(sizes[i] != 1 for i in (2, 4, 5, 6, 7, 8, 9)):
+    if sizes[1] < 1 or sizes[0] < 1 or sizes[0] != sizes[3] or any(s != 1 for s in sizes[4:] + sizes[2:3]):
         raise TransitionError(f'transition segment sizes {dict(zip(FIELDS, sizes))} are inconsistent')
     data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else np.asarray(
         msg.data, dtype=np.float64)
     off = int(msg.layout.data_offset)
     if len(data) != off + sum(sizes):
         raise TransitionError(f'transition data has {len(data)} values, layout says {off + sum(sizes)}')
-    out = {}
-    for f, s in zip(FIELDS, sizes):
+    out = {'session': np.zeros(1)}
+    for f, s in zip(labels, sizes):
         out[f] = data[off:off + s]
         off += s
     for f in SCALARS:
@@ -91,7 +105,7 @@ def unpack_transition(msg) -> dict:
         if out[f] not in (0.0, 1.0):
             raise TransitionError(f'transition {f} is {out[f]}, want 0 or 1')
         out[f] = out[f] == 1.0
-    for f in ('episode', 'step', 'index', 'stamp_ns'):
+    for f in ('episode', 'step', 'index', 'stamp_ns', 'session'):
         v = out[f]
         if not (np.isfinite(v) and v == int(v) and v >= 0):
             raise TransitionError(f'transition {f} is {v}, want a non-negative integer')

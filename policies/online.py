@@ -46,24 +46,35 @@ class SourceStats:
         self.missing = 0           # transitions the stream skipped over after we joined it (lost)
         self.before_join = 0       # transitions a bridge session produced before the first we received
         self.gaps = 0              # how many jumps
-        self.restarts = 0          # index went back to 0: the bridge was restarted
+        self.restarts = 0          # a new bridge session (new `session` id, or index back to 0 without ids)
+        self.session = None        # the current bridge session's id (0: the stream carries none)
         self.base = 0              # transitions published by earlier sessions of the bridge
         self.episodes = 0
         self.ep_return = 0.0
         self.returns = collections.deque(maxlen=returns_kept)
 
-    def check_index(self, index):
+    def _restarted(self, index, session):
+        """Is this transition the first of a new bridge session? By its id where the stream has them; a
+        stream without ids (old bags) can only show it by the index going back to 0."""
+        if self.next_index is None:
+            return False
+        if session and self.session:
+            return session != self.session
+        return index == 0 and self.next_index > 0
+
+    def check_index(self, index, session=0):
         """'duplicate' if this index was already taken (and it is not a bridge restart), else None."""
-        if self.next_index is not None and index < self.next_index and index != 0:
+        if self.next_index is not None and index < self.next_index and not self._restarted(index, session):
             return 'duplicate'
         return None
 
     def take(self, tr):
-        index = tr['index']
-        if self.next_index is not None and index == 0 and self.next_index > 0:
+        index, session = tr['index'], tr.get('session', 0)
+        if self._restarted(index, session):
             self.restarts += 1          # a new bridge session numbers from 0 again
             self.base += self.next_index
             self.next_index = None
+        self.session = session
         if self.next_index is None:     # our first transition of this bridge session
             self.before_join += index
         elif index > self.next_index:   # jumped: published while we were listening, never received
@@ -80,7 +91,7 @@ class SourceStats:
 
     def state(self):
         out = {k: getattr(self, k) for k in ('received', 'published', 'next_index', 'missing', 'before_join', 'gaps',
-                                             'restarts', 'base', 'episodes', 'ep_return')}
+                                             'restarts', 'session', 'base', 'episodes', 'ep_return')}
         out['returns'] = list(self.returns)
         return out
 
@@ -138,7 +149,7 @@ class OnlineLearner:
         a = np.asarray(tr['action'])
         if np.any(a < self.low - ACTION_TOLERANCE) or np.any(a > self.high + ACTION_TOLERANCE):
             return 'action_out_of_range', 'action %s outside [%s, %s]' % (a, self.low, self.high)
-        if self.sources[source].check_index(tr['index']) is not None:
+        if self.sources[source].check_index(tr['index'], tr.get('session', 0)) is not None:
             return 'duplicate', 'index %d already taken (expected %d)' % (tr['index'], self.sources[source].next_index)
         return None, None
 

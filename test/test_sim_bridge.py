@@ -78,6 +78,8 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
     probe.wait_stamps([t['stamp_ns'] for t in probe.transitions])
     trs = probe.transitions
     assert [t['index'] for t in trs] == list(range(steps))
+    # one session id for the whole stream, the one the spec announces (a restart would draw another)
+    assert probe.spec['session'] >= 1 and {t['session'] for t in trs} == {probe.spec['session']}
     states = _by_stamp(probe.states)
 
     obs, _ = env.reset(seed=seed)

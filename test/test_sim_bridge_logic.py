@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from detctl_ros.transition_msg import FIELDS, TransitionError, pack_transition, unpack_transition
+from detctl_ros.transition_msg import FIELDS, TransitionError, new_session, pack_transition, unpack_transition
 from sim_bridge import spec as S
 from sim_bridge.bridge import Bridge, Sim, episode_seed
 
@@ -105,12 +105,20 @@ def test_floating_base_reader_matches_spec():
 
 
 def test_transition_message_roundtrip_and_refusals():
-    m = pack_transition(np.arange(4.0), [0.5], 1.25, np.arange(4.0) + 1, True, False, 2, 17, 123, 680_000_000)
+    session = new_session()
+    assert 1 <= session < 2 ** 48 and session != new_session()
+    m = pack_transition(np.arange(4.0), [0.5], 1.25, np.arange(4.0) + 1, True, False, 2, 17, 123, 680_000_000,
+                        session)
     assert [d.label for d in m.layout.dim] == list(FIELDS)
     t = unpack_transition(m)
     assert t['obs'].tolist() == [0, 1, 2, 3] and t['next_obs'].tolist() == [1, 2, 3, 4]
-    assert (t['reward'], t['terminated'], t['truncated'], t['episode'], t['step'], t['index'], t['stamp_ns']) \
-        == (1.25, True, False, 2, 17, 123, 680_000_000)
+    assert (t['reward'], t['terminated'], t['truncated'], t['episode'], t['step'], t['index'], t['stamp_ns'],
+            t['session']) == (1.25, True, False, 2, 17, 123, 680_000_000, session)
+    # a message from before the session segment (old bags): unpacks, session 0 = unknown
+    old = pack_transition(np.arange(4.0), [0.5], 1.25, np.arange(4.0) + 1, True, False, 2, 17, 123, 680_000_000)
+    old.layout.dim.pop()
+    old.data = array.array('d', list(old.data)[:-1])
+    assert unpack_transition(old)['session'] == 0 and unpack_transition(old)['index'] == 123
 
     def broken(edit):
         msg = pack_transition(np.arange(4.0), [0.5], 1.0, np.arange(4.0), False, False, 0, 0, 0, 0)
@@ -124,6 +132,7 @@ def test_transition_message_roundtrip_and_refusals():
     broken(lambda msg: msg.data.__setitem__(10, 0.5))  # terminated must be 0 or 1
     broken(lambda msg: msg.data.__setitem__(0, math.nan))
     broken(lambda msg: msg.data.__setitem__(14, -1.0))  # index must be a non-negative integer
+    broken(lambda msg: msg.data.__setitem__(16, 0.5))  # so must session
     with pytest.raises(TransitionError):
         unpack_transition(Float64MultiArray())
 

@@ -18,12 +18,12 @@ def cfg(**over):
     return c
 
 
-def tr(index, obs_dim=4, act_dim=1, reward=1.0, terminated=False, truncated=False, action=0.5, obs=None):
+def tr(index, obs_dim=4, act_dim=1, reward=1.0, terminated=False, truncated=False, action=0.5, obs=None, session=0):
     rng = np.random.default_rng(index)
     o = rng.normal(size=obs_dim) if obs is None else obs
     return {'obs': o, 'action': np.full(act_dim, action), 'reward': reward, 'next_obs': rng.normal(size=obs_dim),
             'terminated': terminated, 'truncated': truncated, 'episode': 0, 'step': index, 'index': index,
-            'stamp_ns': index * 40_000_000}
+            'stamp_ns': index * 40_000_000, 'session': session}
 
 
 def test_checks_reject_bad_transitions_and_never_insert_them():
@@ -59,6 +59,26 @@ def test_source_stats_gaps_late_join_and_restart():
     for i in range(3):
         ep.take(tr(i, reward=2.0, terminated=(i == 2)))
     assert ep.episodes == 1 and list(ep.returns) == [6.0] and ep.ep_return == 0.0
+
+
+def test_bridge_restart_is_told_by_its_session_id_whatever_index_comes_first():
+    L = OnlineLearner(cfg())
+    for i in range(50):
+        assert L.offer('/a', tr(i, session=7)) is None
+    assert L.offer('/a', tr(30, session=7)) == 'duplicate'  # the same session again: a re-sent message
+    # restarted bridge (new id) that stepped before discovery matched: its first transition here is index 12;
+    # without ids that would be refused as a duplicate until the index passed 50
+    for i in range(12, 20):
+        assert L.offer('/a', tr(i, session=9)) is None
+    s = L.sources['/a']
+    assert (s.restarts, s.received, s.published, s.before_join, s.missing) == (1, 58, 70, 12, 0)
+    assert L.offer('/a', tr(15, session=9)) == 'duplicate'
+    # a trainer restart reloads the accounting, session included: the same bridge is not a new session
+    again = SourceStats()
+    again.load(s.state())
+    assert again.check_index(20, 9) is None and again.check_index(19, 9) == 'duplicate'
+    again.take(tr(20, session=9))
+    assert again.restarts == 1 and again.published == 71
 
 
 def test_updates_follow_warmup_and_ratio():
