@@ -19,4 +19,5 @@ run() {  # game steps [extra detctl train args...]
 run VideoPinballNoFrameskip-v4 100000    # RAM observations (MLP 512-256-256, as the seed)
 run BoxingNoFrameskip-v4 100000
 run BreakoutNoFrameskip-v4 100000
-run PongNoFrameskip-v4 1000000 --set eps_fraction=0.1   # epsilon down over 100k steps (400k frames)
+# epsilon down over 100k steps (400k frames); replay kept in checkpoints (0.66 GiB) so a resume is exact
+run PongNoFrameskip-v4 1000000 --set eps_fraction=0.1 --set save_replay=true
