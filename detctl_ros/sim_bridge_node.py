@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from detctl_ros import transition_msg
-from detctl_ros.spin import spin
+from detctl_ros.spin import init_with_stop_flag, spin
 from sim_bridge import spec as S
 from sim_bridge.bridge import Bridge, Sim, Throttle, episode_seed
 from sim_bridge.flow import AckWindow
@@ -611,7 +611,7 @@ def spin_lockstep(node, executor, stop=(), also=(), slow_period=0.02):
 
 
 def main(args=None):
-    rclpy.init(args=args)
+    stop = init_with_stop_flag(args)  # SIGINT/SIGTERM end the loop; the node is destroyed in order
     try:
         node = SimBridgeNode()
     except S.SpecError as e:
@@ -623,9 +623,11 @@ def main(args=None):
     executor.add_node(node)
     try:
         if node.mode == 'lockstep':
-            spin_lockstep(node, executor)
+            spin_lockstep(node, executor, stop)
         else:
-            executor.spin()
+            spin(node, executor, 'single', [], stop)
+        if stop:
+            node.get_logger().info('stopping (signal %d) at episode %d' % (stop[0], node.bridge.episode))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -84,10 +84,15 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
         for cb, args in got:
             cb(*args)
         now = time.monotonic()
-        if not got:  # idle: let the executor run whatever is ready (timers, services, parameters)
-            for _ in range(5):
+        try:
+            if not got:  # idle: let the executor run whatever is ready (timers, services, parameters)
+                for _ in range(5):
+                    executor.spin_once(timeout_sec=0)
+                next_turn = now + busy_s
+            elif now >= next_turn:  # streaming: one executor turn per busy_s keeps services answering
                 executor.spin_once(timeout_sec=0)
-            next_turn = now + busy_s
-        elif now >= next_turn:  # streaming: one executor turn per busy_s keeps services answering
-            executor.spin_once(timeout_sec=0)
-            next_turn = now + busy_s
+                next_turn = now + busy_s
+        except Exception:  # noqa: BLE001 - as above: rclpy's own SIGTERM handler shut the context down
+            if ctx.ok():
+                raise
+            return

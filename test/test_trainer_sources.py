@@ -77,6 +77,23 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         assert 0 < tr('missing', NS[0]) < pub0 - saved['sources'][NS[0]]['received']
         assert tr('missing', NS[1]) == 0  # the idle source lost nothing
 
+        # Restart the /env1 bridge (a new process, so a new session id; its index starts again): the trainer
+        # counts a restart, takes the new session's transitions from whatever index reaches it first (none
+        # refused as duplicates of the old session's indices) and adds them to what /env1 published.
+        old_published, old_received = tr('published', NS[1]), tr('received', NS[1])
+        assert bridges[1].stop(signal.SIGTERM) == 0
+        procs.remove(bridges[1])
+        procs += [bridge(tmp_path, ns=NS[1], seed=11), explorer(tmp_path, latest, ns=NS[1], seed=11)]
+        assert probe.spin_until(lambda: tr('restarts', NS[1]) == 1 and tr('received', NS[1]) > old_received + 200,
+                                60, procs), probe.diag
+        assert tr('rejected_duplicate') == 0 and tr('missing', NS[1]) == 0, probe.diag
+        procs[-1].stop()
+        procs.pop()
+        probe.spin_for(2.0)
+        pub1 = probe.value(bridge_status(NS[1]), 'index', int)  # the new session's own count
+        assert probe.spin_until(lambda: tr('published', NS[1]) == old_published + pub1, 10), (pub1, probe.diag)
+        assert tr('received', NS[1]) + tr('before_join', NS[1]) == tr('published', NS[1])
+
         # SIGTERM persists first and exits cleanly
         assert t2.stop(signal.SIGTERM) == 0
         assert 'persisted learner state (signal 15)' in t2.text()
