@@ -342,7 +342,7 @@ def train(cfg, on_step=None):
         obs, _ = env.reset()
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=step)
+                       progress=cfg.get('progress', True), start_step=step, start_updates=agent.critic_updates)
     ep_ret, ep_len = 0.0, 0
     noise_dur = cfg['noise_anneal_steps']
     want_ckpt = False

@@ -287,7 +287,7 @@ def train(cfg):
         replay.start_episode(obs)
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=counters['step'])
+                       progress=cfg.get('progress', True), start_step=counters['step'], start_updates=agent.updates)
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
     save_replay = cfg.get('save_replay', False)
     max_games = cfg.get('max_episodes') or 0

@@ -45,7 +45,7 @@ def read_csv(path):
 
 
 class RunLogger:
-    def __init__(self, run_dir, config, total_steps, tensorboard=True, progress=True, start_step=0):
+    def __init__(self, run_dir, config, total_steps, tensorboard=True, progress=True, start_step=0, start_updates=0):
         os.makedirs(run_dir, exist_ok=True)
         self.run_dir = run_dir
         with open(os.path.join(run_dir, 'config.yaml'), 'w') as f:
@@ -63,13 +63,14 @@ class RunLogger:
         self.recent = collections.deque(maxlen=20)
         self.t0 = time.time()
         self.start_step = start_step
-        self._last = (time.time(), start_step, 0)
+        # a resumed run starts from its checkpoint's counts: rates are of what this process does
+        self._last = (time.time(), start_step, start_updates)
         self.bar = None
         self.total_steps = total_steps
         # A live bar on a terminal; in logs (CI, background runs) a plain line every 30 s instead.
         self.tty = progress and sys.stderr.isatty()
         self.line_every = 30.0
-        self._last_line = (time.time(), start_step, 0)
+        self._last_line = self._last
         if self.tty:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=start_step, unit='step', dynamic_ncols=True, file=sys.stderr)

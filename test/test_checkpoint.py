@@ -138,3 +138,12 @@ def test_progress_lines_report_the_rate_over_the_whole_interval(tmp_path, monkey
     log.close()
     line = [x for x in capsys.readouterr().err.splitlines() if x.startswith('[progress]')][-1]
     assert ' 95 steps/s' in line, line  # 2901 steps in 30.5 s; the last window alone would say 1 step/s
+    # a resumed run (checkpoint at 50k steps, 40k updates): its first line's rates are of this process only
+    clock[0] = 5000.0
+    log = L.RunLogger(str(tmp_path), {'algo': 'td3'}, total_steps=10 ** 6, tensorboard=False, progress=False,
+                      start_step=50_000, start_updates=40_000)
+    clock[0] += 31.0
+    log.progress(53_100, 43_100)
+    log.close()
+    line = [x for x in capsys.readouterr().err.splitlines() if x.startswith('[progress]')][-1]
+    assert ' 100 steps/s 100 upd/s' in line, line  # not (43100 - 0) / 31 = 1390 upd/s
