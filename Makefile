@@ -23,8 +23,8 @@ bench: venv
 	$(PY) -m pip install -q --no-deps -r requirements-bench.txt
 	$(PY) benchmarks/run_all.py $(BENCH_ARGS)
 
-colcon-check: venv
-	bash scripts/colcon_check.sh
+colcon-check: venv  # colcon build of this package in a scratch workspace, executables where ros2 run looks
+	$(PY) -m pytest -q test/test_package.py -k colcon
 
 clean:
 	rm -rf build install log runs .pytest_cache

@@ -7,7 +7,7 @@ The ROS analogue of a component container: both nodes keep their names, paramete
 diagnostics (other processes see and can record `joint_states` and `effort_controller/commands` as usual),
 but the lockstep handshake never leaves the process: Fast DDS delivers between the two nodes of one
 participant without a transport, and one thread runs bridge step -> policy -> bridge step with no process
-wake-up in between. On this machine that is 2-3x the steps/s of two processes (benchmarks/
+wake-up in between. On this machine that is about 2x the steps/s of two processes (benchmarks/
 bench_control_loop.py). Use it for fast lockstep evaluation and data collection; keep separate processes
 where the policy must run elsewhere (a robot, another machine) or must survive a simulator crash.
 

@@ -2,7 +2,8 @@
 
     ros2 launch detctl_ros detctl.launch.py env:=Hopper-v5 checkpoint:=/path/to/actor
     ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 mode:=realtime namespace:=env0
-    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 trainer:=true explore:=true warmup:=1000
+    ros2 launch detctl_ros detctl.launch.py env:=InvertedPendulum-v5 trainer:=true explore:=true warmup:=1000 \
+        run_dir:=runs/online
 
 The composed layout (bridge + policy in one process) is the `sim_policy` executable; start it directly with a
 params file (both of its nodes declare `mode`, which a launch Node's parameters would give to both).
@@ -17,7 +18,7 @@ from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
 ARGS = {
-    'env': ('Hopper-v5', 'Gymnasium MuJoCo env id or MJCF model file for the bridge'),
+    'env': ('Hopper-v5', 'Gymnasium MuJoCo env id for the bridge (and the trainer)'),
     'checkpoint': ('', 'actor checkpoint directory served by policy_node'),
     'mode': ('lockstep', 'bridge stepping mode: lockstep | realtime'),
     'seed': ('0', 'bridge seed (episode i is reseeded from it)'),
@@ -27,6 +28,8 @@ ARGS = {
     'warmup': ('0', 'explore mode: commands that are uniform random before actor + noise'),
     'trainer': ('false', 'also start trainer_node learning from the bridge transitions; the policy follows its '
                          'announced checkpoints (checkpoint may then stay empty in explore mode)'),
+    'algo': ('td3', "trainer: 'td3' or 'ddpg'"),
+    'run_dir': ('', 'trainer output folder (empty: runs/<env>/trainer-<algo>-s0)'),
 }
 
 
@@ -40,11 +43,13 @@ def generate_launch_description():
              parameters=[{'checkpoint': cfg['checkpoint'], 'use_sim_time': sim_time,
                           'mode': PythonExpression(["'explore' if '", cfg['explore'], "' == 'true' else 'deterministic'"]),
                           'explore_warmup_steps': PythonExpression(['int(', cfg['warmup'], ')']),
-                          'follow_topic': PythonExpression(["'trainer_node/new_policy' if '", cfg['trainer'],
+                          'follow_topic': PythonExpression(["'trainer/new_policy' if '", cfg['trainer'],
                                                             "' == 'true' else ''"])}],
              output='screen'),
-        Node(package='detctl_ros', executable='trainer_node', name='trainer_node', namespace=cfg['namespace'],
-             parameters=[{'use_sim_time': sim_time}], condition=IfCondition(cfg['trainer']), output='screen'),
+        # named `trainer` as when run alone, so its topics are the ones docs/topics.md gives (trainer/new_policy)
+        Node(package='detctl_ros', executable='trainer_node', name='trainer', namespace=cfg['namespace'],
+             parameters=[{'env': cfg['env'], 'algo': cfg['algo'], 'run_dir': cfg['run_dir'],
+                          'use_sim_time': sim_time}], condition=IfCondition(cfg['trainer']), output='screen'),
     ]
     return LaunchDescription([DeclareLaunchArgument(k, default_value=v, description=d)
                               for k, (v, d) in ARGS.items()] + nodes)

@@ -404,7 +404,8 @@ def train(cfg, on_step=None):
         if on_step is not None:
             on_step(step, agent)
 
-    final_eval = evaluate_and_keep_best()
+    # the last step was just evaluated (total_steps a multiple of eval_every): same actor, same seeds
+    final_eval = last_eval if last_eval is not None and last_eval['step'] == step else evaluate_and_keep_best()
     final = save(os.path.join(run_dir, 'final'), agent, cfg, spec, step, episode, np_rng, env,
                  buffer if cfg['save_replay'] else None, final_eval)
     wall = time.time() - t_start

@@ -2,8 +2,14 @@
 checkpoints of every seed-ablation run that exists (results/ablations.sh), into results/ablations/evals.json,
 and a table on stdout. The training-time evaluations in evals.csv use held-out seeds 10000+ instead.
 
-    .venv/bin/python results/ablations_eval.py
+    .venv/bin/python results/ablations_eval.py            # both tables
+    .venv/bin/python results/ablations_eval.py --curves   # only the training-eval summary (no detctl eval)
+
+Also prints, from the committed curves (results/ablations/data/<env>/<run>/evals.csv), each run's best
+training-time evaluation and the mean of its evaluations from 200k to 300k steps, one row per step (runs made
+before the final evaluation was deduplicated log the 300k evaluation twice; it counts once).
 """
+import csv
 import json
 import os
 import subprocess
@@ -25,7 +31,27 @@ def detctl_eval(path):
     return {'mean': d['mean'], 'std': d['std'], 'returns': d['returns']}
 
 
+def training_evals(env, run, lo=200_000, hi=300_000):
+    """(best mean, mean over lo..hi) of a run's evals.csv, each step once (the last row of a step wins)."""
+    path = os.path.join(ROOT, 'results', 'ablations', 'data', env, run, 'evals.csv')
+    if not os.path.exists(path):
+        return None
+    by_step = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            by_step[int(row['step'])] = float(row['mean'])
+    window = [m for s, m in by_step.items() if lo <= s <= hi]
+    return max(by_step.values()), (sum(window) / len(window) if window else float('nan')), len(window)
+
+
 def main():
+    for env, run in RUNS:
+        r = training_evals(env, run)
+        if r is not None:
+            print('training evals %-40s best %8.1f, mean over 200k-300k %7.0f (%d evaluations)' % (
+                env + '/' + run, *r))
+    if '--curves' in sys.argv[1:]:
+        return 0
     dest = os.path.join(ROOT, 'results', 'ablations', 'evals.json')
     results = json.load(open(dest)) if os.path.exists(dest) else {}
     for env, run in RUNS:

@@ -12,8 +12,16 @@ SHORT=(--set learning_starts=10000 --set eps_fraction=0.2 --set eval_episodes=5 
 run() {  # game steps [extra detctl train args...]
   local game=$1 steps=$2; shift 2
   [ "$only" = "  " ] || [[ $only == *" $game "* ]] || return 0
-  if [ -e "runs/results/$game/dddqn-s0/final/manifest.json" ]; then
-    echo "== $game: done ($(date -u +%H:%M))"; return
+  local final=runs/results/$game/dddqn-s0/final/manifest.json
+  if [ -e "$final" ]; then
+    local done_steps
+    done_steps=$(.venv/bin/python -c "import json,sys; print(json.load(open(sys.argv[1]))['env_steps'])" "$final")
+    if [ "$done_steps" -ge "$steps" ]; then
+      echo "== $game: done ($(date -u +%H:%M))"; return
+    fi
+    # a shorter earlier run (e.g. the 100k ones): keep it beside, start the longer one afresh
+    echo "== $game: final has $done_steps < $steps steps: moving it to dddqn-s0-${done_steps}"
+    mv "runs/results/$game/dddqn-s0" "runs/results/$game/dddqn-s0-${done_steps}" || return 1
   fi
   echo "== $game: $steps agent steps ($(date -u +%H:%M))"
   results/train.sh dddqn "$game" 0 --set total_steps="$steps" --set eval_every=$((steps / 5)) \
