@@ -2,7 +2,7 @@
 # The seed report's ablations (issue 8), rerun with the trick flags at >= 300k env steps, seed 0, in order of
 # cost; each run resumable (results/train.sh; rerun this script to continue). Runs: runs/results/<env>/<name>.
 #   Table 4:  DDPG (seed profile) on Hopper, hard target sync every C=10 vs C=50
-#   Table 5:  DDPG vs delayed DDPG + target smoothing (noise 0.01) on HalfCheetah (the Humanoid half is not rerun: RESULTS.md)
+#   Table 5:  DDPG vs delayed DDPG + target smoothing (noise 0.01) on HalfCheetah and Humanoid
 #   Figure 4: critic weight decay 0.0002 / 0.001 / 0.005 on HalfCheetah (delayed DDPG + smoothing)
 #   Sec. 5:   A3C on Hopper with the same budget as DDPG/TD3
 # Usage: nohup results/ablations.sh >> runs/results/ablations.log 2>&1 &
@@ -27,3 +27,6 @@ run ddpg-seed-wd0.0002-s0 ddpg HalfCheetah-v5 --config seed --set critic_weight_
 run ddpg-seed-wd0.001-s0 ddpg HalfCheetah-v5 --config seed --set critic_weight_decay=0.001
 # Section 5: A3C on Hopper, same budget
 run a3c-s0 a3c Hopper-v5
+# Table 5 (Humanoid): the same pair with the seed's Humanoid profile (full 376-dim observation)
+run ddpg-seed-plain-s0 ddpg Humanoid-v5 --config seed --set policy_delay=1 --set target_smoothing=false
+run ddpg-seed-delayed-smooth-s0 ddpg Humanoid-v5 --config seed
