@@ -19,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUNS = [('Hopper-v5', 'ddpg-seed-C10-s0'), ('Hopper-v5', 'ddpg-seed-C50-s0'),
         ('HalfCheetah-v5', 'ddpg-seed-plain-s0'), ('HalfCheetah-v5', 'ddpg-seed-delayed-smooth-s0'),
         ('HalfCheetah-v5', 'ddpg-seed-wd0.0002-s0'), ('HalfCheetah-v5', 'ddpg-seed-wd0.001-s0'),
-        ('Hopper-v5', 'a3c-s0')]
+        ('Hopper-v5', 'a3c-s0'), ('Humanoid-v5', 'ddpg-seed-plain-s0'), ('Humanoid-v5', 'ddpg-seed-delayed-smooth-s0')]
 
 
 def detctl_eval(path):

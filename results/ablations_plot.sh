@@ -22,6 +22,8 @@ plot table4_hopper_hard_sync.png "Table 4: DDPG (seed profile) on Hopper-v5, har
   Hopper-v5 ddpg-seed-C10-s0 ddpg-seed-C50-s0
 plot table5_halfcheetah_delay_smoothing.png "Table 5: DDPG vs delayed DDPG + smoothing on HalfCheetah-v5" \
   HalfCheetah-v5 ddpg-seed-plain-s0 ddpg-seed-delayed-smooth-s0
+plot table5_humanoid_delay_smoothing.png "Table 5: DDPG vs delayed DDPG + smoothing on Humanoid-v5" \
+  Humanoid-v5 ddpg-seed-plain-s0 ddpg-seed-delayed-smooth-s0
 plot figure4_halfcheetah_weight_decay.png "Figure 4: critic weight decay on HalfCheetah-v5 (delayed DDPG + smoothing)" \
   HalfCheetah-v5 ddpg-seed-wd0.0002-s0 ddpg-seed-wd0.001-s0 ddpg-seed-delayed-smooth-s0
 plot section5_hopper_a3c.png "Section 5: A3C vs DDPG / TD3 on Hopper-v5" \
