@@ -141,13 +141,25 @@ def save_checkpoint(path, tensors, manifest, extra=None):
     return path
 
 
+def _looks_like_safetensors(head, size):
+    """A safetensors file starts with its JSON header's length (u64, little endian) and then '{'. Checked
+    first: the length's low byte may well be 0x80 (a 640-byte header), which alone would read as pickle."""
+    if len(head) < 9:
+        return False
+    n = int.from_bytes(head[:8], 'little')
+    return 2 <= n <= size - 8 and head[8:9] == b'{'
+
+
 def _refuse_pickle(fname):
     try:
         with open(fname, 'rb') as f:
-            head = f.read(4)
+            head = f.read(9)
+        size = os.path.getsize(fname)
     except OSError:
         return
-    if head[:1] == PICKLE_MAGIC[0] or head == PICKLE_MAGIC[1]:
+    if _looks_like_safetensors(head, size):
+        return
+    if head[:1] == PICKLE_MAGIC[0] or head[:4] == PICKLE_MAGIC[1]:
         raise CheckpointError('%s looks like a pickle/torch.save file; detctl never unpickles files '
                               '(re-export it as safetensors)' % fname)
 

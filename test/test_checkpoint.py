@@ -104,6 +104,23 @@ def test_pickle_files_are_refused_without_unpickling(tmp_path):
     assert not marker.exists()
 
 
+def test_safetensors_whose_header_length_starts_with_the_pickle_byte_load(tmp_path):
+    # A 640-byte header is stored as 80 02 00 .. 00: its first byte is pickle's PROTO opcode. Such files (a
+    # DDPG Humanoid checkpoint was one) must not be refused as pickles.
+    from safetensors.torch import load_file, save_file
+    from policies.checkpoint import _refuse_pickle
+    f = str(tmp_path / 'w.safetensors')
+    for k in range(1, 400):
+        save_file({'w' * k: torch.zeros(3)}, f)
+        with open(f, 'rb') as fh:
+            if fh.read(1) == b'\x80':
+                break
+    else:
+        raise AssertionError('no header length with low byte 0x80 found')
+    _refuse_pickle(f)  # no error
+    assert load_file(f)['w' * k].shape == (3,)
+
+
 def test_missing_checkpoint_is_clear(tmp_path):
     with pytest.raises(CheckpointError, match='does not exist'):
         load_actor(str(tmp_path / 'nope'))
