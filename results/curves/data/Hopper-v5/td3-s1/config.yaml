@@ -4,7 +4,7 @@ batch_size: 256
 buffer_size: 1000000
 checkpoint_every: 10000
 command: /work/main/.venv/bin/detctl train --algo td3 --seed 1 --run-dir runs/results/Hopper-v5/td3-s1
-  --no-progress --set checkpoint_every=10000 --env Hopper-v5
+  --no-progress --set checkpoint_every=10000 --resume runs/results/Hopper-v5/td3-s1/checkpoints/latest
 critic_lr: 0.0003
 critic_weight_decay: 0.0
 env_id: Hopper-v5
@@ -27,7 +27,7 @@ noise_start: 0.1
 pause_at: 0
 policy_delay: 2
 progress: false
-resume: null
+resume: runs/results/Hopper-v5/td3-s1/checkpoints/latest
 run_dir: runs/results/Hopper-v5/td3-s1
 save_replay: true
 seed: 1

@@ -4,7 +4,7 @@ batch_size: 256
 buffer_size: 1000000
 checkpoint_every: 10000
 command: /work/main/.venv/bin/detctl train --algo td3 --seed 0 --run-dir runs/results/Humanoid-v5/td3-s0
-  --no-progress --set checkpoint_every=10000 --env Humanoid-v5
+  --no-progress --set checkpoint_every=10000 --resume runs/results/Humanoid-v5/td3-s0/checkpoints/latest
 critic_lr: 0.0003
 critic_weight_decay: 0.0
 env_id: Humanoid-v5
@@ -30,7 +30,7 @@ noise_start: 0.1
 pause_at: 0
 policy_delay: 2
 progress: false
-resume: null
+resume: runs/results/Humanoid-v5/td3-s0/checkpoints/latest
 run_dir: runs/results/Humanoid-v5/td3-s0
 save_replay: true
 seed: 0
