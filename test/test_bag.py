@@ -60,9 +60,11 @@ def test_container_layout_and_schema_decode(tmp_path):
     d = decoded[5][1]
     assert d.name == js.name and list(d.position) == list(js.position) and d.header.frame_id == 'base'
     assert d.header.stamp.sec == 7
-    # and the installed types read back exactly what was written
+    # and the installed types read back exactly what was written (compared as messages, field by field: the
+    # CDR alignment padding is not zeroed by rclpy's serializer, so two serializations of one message can
+    # differ in those bytes -- this comparison of bytes once failed CI on exactly that)
     back = list(bag.read_messages(path))
-    assert [serialize_message(bag.deserialize(b)) for b in back] == [serialize_message(m) for _, m in msgs]
+    assert [bag.deserialize(b) for b in back] == [m for _, m in msgs]
     assert bag.env_of(path) == (ENV_ID, {})
     assert bag.topics_of(path)['/env0/transitions'] == ('std_msgs/msg/Float64MultiArray', 5)
 
