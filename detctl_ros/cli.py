@@ -1,5 +1,6 @@
 """`detctl`: offline train / eval / plot (and more subcommands registered in COMMANDS)."""
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -96,6 +97,8 @@ def _add_eval(sub):
     p.add_argument('--max-steps', type=int)
     p.add_argument('--video', metavar='OUT.mp4')
     p.add_argument('--json', action='store_true', help='print one JSON line with the returns')
+    p.add_argument('--epsilon', type=float, help="DQN family: epsilon-greedy with this epsilon instead of the "
+                   "checkpoint's eval_epsilon (0.05 on Atari; 0 = greedy)")
     return p
 
 
@@ -110,7 +113,17 @@ def cmd_eval(args):
     torch.set_num_threads(1)
     manifest = load_manifest(args.checkpoint)
     module = algo_module(manifest['algo'])
-    policy = module.load_policy(args.checkpoint)
+    if args.epsilon is None:
+        policy = module.load_policy(args.checkpoint)
+    elif not 0.0 <= args.epsilon <= 1.0:
+        print('detctl eval: error: --epsilon must be in [0, 1], not %g' % args.epsilon, file=sys.stderr)
+        return 2
+    elif 'epsilon' not in inspect.signature(module.load_policy).parameters:
+        print('detctl eval: error: --epsilon is for the DQN family; %s acts deterministically'
+              % manifest['algo'], file=sys.stderr)
+        return 2
+    else:
+        policy = module.load_policy(args.checkpoint, epsilon=args.epsilon)
     if args.video:
         os.environ.setdefault('MUJOCO_GL', 'osmesa')
     env = module.make_eval_env(manifest, render_mode='rgb_array' if args.video else None)
@@ -126,6 +139,7 @@ def cmd_eval(args):
     if args.json:
         print(json.dumps({'checkpoint': args.checkpoint, 'env_id': manifest['env_id'], 'seed': args.seed,
                           'returns': rets, 'lengths': lengths, 'mean': mean, 'std': std,
+                          'epsilon': getattr(policy, 'epsilon', None),
                           'human_scores': manifest.get('human_scores')}))
     else:
         for i, (r, n) in enumerate(zip(rets, lengths)):

@@ -96,7 +96,14 @@ def test_videopinball_ram_trains_and_evaluates(tmp_path):
     assert m['preprocessing']['kind'] == 'atari-ram' and m['networks']['q']['body'] == 'mlp'
     assert m['networks']['q']['hidden'] == [512, 256, 256] and m['observation_spec']['shape'] == [128]
     r = _detctl('eval', os.path.join(run, 'final'), '--episodes', '1', '--max-steps', '100', '--json')
-    assert json.loads(r.stdout.strip().splitlines()[-1])['lengths'] == [100]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out['lengths'] == [100] and out['epsilon'] == 0.05  # the checkpoint's eval_epsilon
+    r = _detctl('eval', os.path.join(run, 'final'), '--episodes', '1', '--max-steps', '100', '--json',
+                '--epsilon', '0')
+    assert json.loads(r.stdout.strip().splitlines()[-1])['epsilon'] == 0.0
+    bad = subprocess.run([os.path.join(BIN, 'detctl'), 'eval', os.path.join(run, 'final'), '--epsilon', '1.5'],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and '--epsilon must be in [0, 1]' in bad.stderr, bad.stderr[-2000:]
 
 
 def test_a3c_runs_on_pong_pixels(tmp_path):
@@ -108,6 +115,9 @@ def test_a3c_runs_on_pong_pixels(tmp_path):
     assert m['preprocessing']['kind'] == 'atari-pixels'
     r = _detctl('eval', os.path.join(run, 'final'), '--episodes', '1', '--max-steps', '50', '--json')
     assert json.loads(r.stdout.strip().splitlines()[-1])['lengths'] == [50]
+    bad = subprocess.run([os.path.join(BIN, 'detctl'), 'eval', os.path.join(run, 'final'), '--epsilon', '0.1'],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and 'is for the DQN family' in bad.stderr, bad.stderr[-2000:]
 
 
 @pytest.mark.parametrize('algo, env_id, bad, message', [
