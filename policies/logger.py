@@ -70,7 +70,6 @@ class RunLogger:
         # A live bar on a terminal; in logs (CI, background runs) a plain line every 30 s instead.
         self.tty = progress and sys.stderr.isatty()
         self.line_every = 30.0
-        self._last_line = self._last
         if self.tty:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=start_step, unit='step', dynamic_ncols=True, file=sys.stderr)
@@ -98,23 +97,19 @@ class RunLogger:
     def progress(self, step, updates):
         """Called every step; cheap except every ~0.5 s (bar) or every `line_every` s (plain lines in logs)."""
         now = time.time()
-        recent = lambda: sum(self.recent) / len(self.recent) if self.recent else float('nan')  # noqa: E731
+        # bar: every 0.5 s; log lines: rates over the whole interval since the last line (a short window would
+        # often be the one an evaluation just ran in, and print a tenth of the real rate)
+        t, s, u = self._last
+        if now - t < (0.5 if self.bar else self.line_every) or not (self.bar or self.line_every):
+            return
+        self._last = (now, step, updates)
+        recent = sum(self.recent) / len(self.recent) if self.recent else float('nan')
+        text = '%.0f steps/s %.0f upd/s return %.1f' % ((step - s) / (now - t), (updates - u) / (now - t), recent)
         if self.bar:
-            t, s, u = self._last
-            if now - t < 0.5:
-                return
-            self._last = (now, step, updates)
             self.bar.n = step
-            self.bar.set_postfix_str('%.0f steps/s %.0f upd/s return %.1f' % (
-                (step - s) / (now - t), (updates - u) / (now - t), recent()), refresh=True)
-        elif self.line_every and now - self._last_line[0] >= self.line_every:
-            # rates over the whole interval since the last line: a short window would often be the one an
-            # evaluation just ran in, and print a tenth of the real rate
-            t, s, u = self._last_line
-            self._last_line = (now, step, updates)
-            print('[progress] step %d/%d  %.0f steps/s %.0f upd/s return %.1f' % (
-                step, self.total_steps, (step - s) / (now - t), (updates - u) / (now - t), recent()),
-                file=sys.stderr, flush=True)
+            self.bar.set_postfix_str(text, refresh=True)
+        else:
+            print('[progress] step %d/%d  %s' % (step, self.total_steps, text), file=sys.stderr, flush=True)
 
     def close(self):
         for c in (self.episodes, self.losses, self.evals):
