@@ -269,10 +269,11 @@ class Served:
 
 class Decision:
     """What the node does with one input: publish `effort` (or nothing when None), and why."""
-    __slots__ = ('effort', 'reason', 'detail', 'obs', 'action')
+    __slots__ = ('effort', 'reason', 'detail', 'obs', 'action', 'republished')
 
-    def __init__(self, effort, reason=None, detail='', obs=None, action=None):
+    def __init__(self, effort, reason=None, detail='', obs=None, action=None, republished=False):
         self.effort, self.reason, self.detail, self.obs, self.action = effort, reason, detail, obs, action
+        self.republished = republished  # the stamp was answered already (see PolicyCore.resend)
 
 
 class PolicyCore:
@@ -292,6 +293,7 @@ class PolicyCore:
         self.max_age_ns = int(max_state_age * 1e9)
         self.odom_skew_ns = int(odom_max_skew * 1e9)
         self.gate = StampGate()
+        self.sent = None          # (stamp_ns, effort) of the newest answered stamp: what a resend repeats
         self.last_effort = None
         self.odom = None          # (stamp_ns, dict) latest good odometry
         self.pending = None       # joint_states waiting for odometry of the same stamp
@@ -322,8 +324,7 @@ class PolicyCore:
         if not np.isfinite(vals).all() or not np.any(odom['orientation']):
             if p is not None and p[0] == stamp_ns:  # the state waiting for this odometry is answered safely
                 self.pending = None
-                self.gate.accept(stamp_ns)
-                return self._fallback('bad_odom', 'odometry has NaN/Inf or a zero quaternion')
+                return self._answered(stamp_ns, self._fallback('bad_odom', 'odometry has NaN/Inf or a zero quaternion'))
             return Decision(None, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
         self.odom = (stamp_ns, odom)
         if p is not None and self.gate.classify(p[0]) == 'new' and (
@@ -336,7 +337,7 @@ class PolicyCore:
         kind = self.gate.classify(stamp_ns)
         if kind == 'duplicate':
             self.republished += 1
-            return Decision(None)
+            return Decision(None, republished=True)
         if kind == 'out_of_order':
             return self._fallback('out_of_order', 'stamp %d ns is older than the last answered %d ns'
                                   % (stamp_ns, self.gate.last))
@@ -348,22 +349,34 @@ class PolicyCore:
                 self.pending = (stamp_ns, names, position, velocity, effort, now_ns)  # answered when odom lands
                 return Decision(None)
             if not paired:
-                self.gate.accept(stamp_ns)
-                return self._fallback('missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)'
-                                      % (stamp_ns, o[0]))
+                return self._answered(stamp_ns, self._fallback(
+                    'missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)' % (stamp_ns, o[0])))
             return self._answer(stamp_ns, names, position, velocity, effort, now_ns, odom=o[1])
         return self._answer(stamp_ns, names, position, velocity, effort, now_ns)
 
-    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None):
+    def _answered(self, stamp_ns, d):
         # One command per stamp, whatever it is: a rejected state republished with the same stamp (the
-        # lockstep handshake) must not inject a second command into the same simulation step.
+        # lockstep handshake) must not inject a second, different command into the same simulation step.
         self.gate.accept(stamp_ns)
+        self.sent = (stamp_ns, d.effort)
+        return d
+
+    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None):
         if self.blocked:
-            return self._fallback('spec_mismatch', self.blocked)
+            return self._answered(stamp_ns, self._fallback('spec_mismatch', self.blocked))
         if self.max_age_ns and now_ns is not None and now_ns - stamp_ns > self.max_age_ns:
-            return self._fallback('stale', 'state is %.3f s old (max_state_age %.3f s)'
-                                  % ((now_ns - stamp_ns) / 1e9, self.max_age_ns / 1e9))
-        return self._serve(stamp_ns, names, position, velocity, effort, odom=odom)
+            return self._answered(stamp_ns, self._fallback('stale', 'state is %.3f s old (max_state_age %.3f s)'
+                                                           % ((now_ns - stamp_ns) / 1e9, self.max_age_ns / 1e9)))
+        return self._answered(stamp_ns, self._serve(stamp_ns, names, position, velocity, effort, odom=odom))
+
+    def resend(self):
+        """(stamp_ns, effort): the command already sent for the newest answered stamp, the same values
+        again, or None. For a lockstep bridge that keeps republishing that state: it never got the answer
+        (written before the bridge's subscription matched our publisher, say). No new actor call or noise
+        draw, so a resend changes nothing but the delivery."""
+        if self.sent is None or self.sent[1] is None:
+            return None
+        return self.sent[0], self.sent[1].copy()
 
     def _serve(self, stamp_ns, names, position, velocity, effort=None, odom=None):
         s = self.served
@@ -401,6 +414,7 @@ class PolicyCore:
     def reset_inputs(self):
         """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again)."""
         self.gate.reset()
+        self.sent = None
         self.odom = None
         self.pending = None
         self.last_effort = None

@@ -23,13 +23,14 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
                                      RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
-from detctl_ros.spin import init_with_stop_flag, make_executor, spin
+from detctl_ros.spin import init_with_stop_flag, make_executor, spin, wall_timer
+from sim_bridge.bridge import ANSWERS_LABEL
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -100,6 +101,9 @@ class PolicyNode(LifecycleNode):
         self.declare_parameter('env_spec_topic', 'env_spec', d('latched std_msgs/String (JSON) where a sim_bridge '
                                                                'announces its command joint order and gears; '
                                                                'checked against the checkpoint ("" = off)'))
+        self.declare_parameter('lockstep_resend', 0.5, d(
+            's; a state republished with a stamp answered at least this long ago means the bridge never got '
+            'the answer: send the same command again, naming the stamp it answers (0 = never)'))
         self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
                                                         "'single', 'events' or 'multi' (rclpy executors)"))
 
@@ -121,6 +125,11 @@ class PolicyNode(LifecycleNode):
         self._loader = threading.Thread(target=self._loader_loop, name='checkpoint-loader', daemon=True)
         self._loader.start()
         self._cmd = Float64MultiArray()
+        self._resend_cmd = Float64MultiArray()
+        self.resend_after = float(self.get_parameter('lockstep_resend').value)
+        self.last_command_t = 0.0   # monotonic time of the last command published
+        self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
+        self.unmatched = 0          # states left unanswered: nobody subscribed to our commands yet
 
         self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -135,8 +144,8 @@ class PolicyNode(LifecycleNode):
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
         self.create_service(Trigger, '~/reload', self.on_reload)
-        self.create_timer(self.get_parameter('watchdog_period').value, self.on_watchdog)
-        self.create_timer(self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
+        wall_timer(self, self.get_parameter('watchdog_period').value, self.on_watchdog)
+        wall_timer(self, self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
     # ------------------------------------------------------------------------------------ lifecycle
@@ -206,12 +215,41 @@ class PolicyNode(LifecycleNode):
                 self._reject('no_checkpoint', 'no checkpoint announced on %s yet'
                              % self.get_parameter('follow_topic').value, 'no')
             return
+        if not self.pub.get_subscription_count():
+            # an answer now would be lost, and its stamp spent: a lockstep bridge would wait for ever (its
+            # subscription matches our publisher a little after we see its states); it republishes the state
+            self.unmatched += 1
+            self.get_logger().info('nobody subscribes to %s yet: state not answered [%d so far]' % (
+                self.pub.topic_name, self.unmatched), throttle_duration_sec=5.0)
+            return
         st = msg.header.stamp
         now_ns = self.get_clock().now().nanoseconds if core.max_age_ns else None
         self.seen_joints = msg.name
         d = core.on_joint_state(st.sec * 1_000_000_000 + st.nanosec, msg.name, msg.position, msg.velocity,
                                 msg.effort, now_ns)
+        if d.republished:
+            self._resend_if_lost(core)
+            return
         self._act(d, t0)
+
+    def _resend_if_lost(self, core):
+        now = time.monotonic()
+        if self.resend_after <= 0 or now - self.last_command_t < self.resend_after:
+            return  # republished while our answer may still be on its way
+        got = core.resend()
+        if got is None:
+            return
+        stamp_ns, effort = got
+        m = self._resend_cmd
+        m.layout.dim = [MultiArrayDimension(label='%s%d' % (ANSWERS_LABEL, stamp_ns), size=effort.size,
+                                            stride=effort.size)]
+        m.data = array.array('d', effort.tobytes())
+        self.pub.publish(m)
+        self.last_command_t = now
+        self.resends += 1
+        self.get_logger().warning('lockstep: state %d ns republished %.2f s after our answer: sent it again '
+                                  '[%d so far]' % (stamp_ns, self.resend_after, self.resends),
+                                  throttle_duration_sec=1.0)
 
     def on_odom(self, msg):
         core = self.core
@@ -239,6 +277,7 @@ class PolicyNode(LifecycleNode):
     def _publish(self, effort):
         self._cmd.data = array.array('d', effort.tobytes())
         self.pub.publish(self._cmd)
+        self.last_command_t = time.monotonic()
         self.command_rate.tick()
 
     def publish_zero(self, why):
@@ -432,6 +471,8 @@ class PolicyNode(LifecycleNode):
             'latency_p99_us': '%.1f' % (self.latency.percentile(99) * 1e6),
             'commands': str(self.core.answered if self.core else 0),
             'republished_ignored': str(self.core.republished if self.core else 0),
+            'resends': str(self.resends),
+            'unanswered_no_subscriber': str(self.unmatched),
             'rejected_total': str(self.counters.total),
             'watchdog_trips': str(self.watchdog_trips),
             'reloads': str(self.reloads),

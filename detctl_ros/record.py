@@ -46,6 +46,7 @@ def run(args):
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
     from detctl_ros.bag import BagError, BagWriter, message_class
+    from detctl_ros.spin import wall_timer
 
     stop = []
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -115,7 +116,7 @@ def run(args):
         print('[detctl] recording %s -> %s' % (', '.join('%s (%s)' % kv for kv in writer.types.items()),
                                               args.output), flush=True)
         t_end = time.monotonic() + args.duration if args.duration > 0 else float('inf')
-        node.create_timer(0.1, lambda: [a.beat() for a in acks.values()])
+        wall_timer(node, 0.1, lambda: [a.beat() for a in acks.values()])
         while not stop and time.monotonic() < t_end and not (args.max_messages and total[0] >= args.max_messages):
             executor.spin_once(timeout_sec=0.05)
     except BagError as e:

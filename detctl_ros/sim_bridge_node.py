@@ -35,9 +35,9 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from detctl_ros import transition_msg
-from detctl_ros.spin import init_with_stop_flag, spin
+from detctl_ros.spin import init_with_stop_flag, spin, wall_timer
 from sim_bridge import spec as S
-from sim_bridge.bridge import Bridge, Sim, Throttle, episode_seed
+from sim_bridge.bridge import Bridge, Sim, Throttle, answered_stamp, episode_seed
 from sim_bridge.flow import AckWindow
 
 # ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
@@ -94,6 +94,10 @@ class SimBridgeNode(Node):
             **ro))
         self.declare_parameter('start_paused', False, ParameterDescriptor(
             description='start paused: no state until the resume service is called', **ro))
+        self.declare_parameter('wait_for_consumers', 0, ParameterDescriptor(
+            description='publish the first state only once this many transitions consumers (trainer_node, '
+                        'detctl record) are matched and acknowledging, so one started first gets every '
+                        'transition from index 0; 0 = start at once', **ro))
         self.declare_parameter('publish_clock', True, ParameterDescriptor(
             description='publish sim time on clock_topic', **ro))
         self.declare_parameter('clock_topic', '/clock', ParameterDescriptor(
@@ -205,17 +209,40 @@ class SimBridgeNode(Node):
 
         self._publish_spec(env_kwargs)
         if self.mode == 'lockstep':
-            self.create_timer(self.republish_period, self.on_republish_tick)
+            wall_timer(self, self.republish_period, self.on_republish_tick)
         else:
-            self.create_timer(self.period, self.on_realtime_tick)
-        self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
+            wall_timer(self, self.period, self.on_realtime_tick)
+        wall_timer(self, p('diagnostics_period'), self.publish_diagnostics)
         self.get_logger().info(
             f'{self.sim.name}: {self.mode}, dt={self.sim.dt:g}s, period={self.period:g}s, '
             f'joints={self.sim.joint_names}, commands={self.bridge.command_joints}, seed={self.bridge.seed}, '
             f'session={self.session}'
             + (', paused' if self.paused else ''))
-        if not self.paused:
+        self.wait_for_consumers = int(p('wait_for_consumers'))
+        if self.wait_for_consumers > 0:
+            self.get_logger().info(f'waiting for {self.wait_for_consumers} transitions consumer(s) before the '
+                                   'first state (wait_for_consumers)')
+            self.wait_since = time.monotonic()
+            self.wait_timer = wall_timer(self, 0.05, self.on_wait_tick)
+        elif not self.paused:
             self.start()
+
+    def consumers_ready(self):
+        # both directions of discovery: our writer matched their readers, and they acknowledge (a consumer
+        # acknowledges once its reader matched our writer: transition_msg.Acknowledger)
+        n = self.wait_for_consumers
+        return len(self.flow.consumers) >= n and self.pub_transitions.get_subscription_count() >= n
+
+    def on_wait_tick(self):
+        if self.started:  # the reset/resume service started us meanwhile
+            self.wait_timer.cancel()
+            return
+        if self.paused or not self.consumers_ready():
+            return
+        self.wait_timer.cancel()
+        self.get_logger().info(f'{len(self.flow.consumers)} transitions consumer(s) after '
+                               f'{time.monotonic() - self.wait_since:.2f} s: starting')
+        self.start()
 
     # ------------------------------------------------------------------------------------ params
     def _on_set_parameters(self, params):
@@ -378,6 +405,9 @@ class SimBridgeNode(Node):
             return
         if self._stale(info):
             self.reject('burst', data)  # written before the current state existed: not its answer
+            return
+        if msg.layout.dim and answered_stamp(msg.layout.dim[0].label) not in (None, self.bridge.stamp_ns):
+            self.reject('stale_resend', data)  # a policy's resend for a state we already stepped past
             return
         if not self.awaiting:
             if self.paused and self.held is not None:

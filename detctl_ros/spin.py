@@ -31,6 +31,14 @@ def init_with_stop_flag(args=None):
     return stop
 
 
+def wall_timer(node, period, callback):
+    """A timer on the steady clock whatever use_sim_time says. Why: with sim time a node's timers run on
+    the bridge's /clock, which stands still while the bridge waits (paused, waiting for consumers, or dead):
+    heartbeats, pacing, watchdogs and diagnostics would stop exactly when they are needed."""
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 def make_executor(kind, context=None):
     if kind not in EXECUTORS:
         raise ValueError('executor must be one of %s, not %r' % (', '.join(EXECUTORS), kind))

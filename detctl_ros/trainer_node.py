@@ -29,7 +29,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import Float64MultiArray, String
 
 from detctl_ros import transition_msg
-from detctl_ros.spin import init_with_stop_flag
+from detctl_ros.spin import init_with_stop_flag, wall_timer
 from detctl_ros.policy_logic import RateMeter, RejectCounters
 
 # Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
@@ -119,15 +119,18 @@ class TrainerNode(Node):
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=int(p('queue_depth')))
         self.sources = [s for s in p('sources')] or ['']
+        subs = {}
         for src in self.sources:
             topic = transitions_topic(src)
             self.rates[src] = RateMeter(time.monotonic())
-            self.create_subscription(Float64MultiArray, topic, lambda m, s=src: self.on_transition(s, m), qos)
+            subs[src] = self.create_subscription(Float64MultiArray, topic,
+                                                 lambda m, s=src: self.on_transition(s, m), qos)
         # flow control: the bridges hold their next step while we are far behind (what we took, on
         # <source>/transitions_ack), so a starved trainer loses nothing; the beat says we are alive
-        self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources})
-        self.create_timer(0.1, self.acks.beat)
-        self.create_timer(p('diagnostics_period'), self.publish_diagnostics)
+        self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources},
+                                                subscriptions=subs)
+        wall_timer(self, 0.1, self.acks.beat)
+        wall_timer(self, p('diagnostics_period'), self.publish_diagnostics)
         self.max_update_lag = int(p('max_update_lag'))
         self.paced, self.pauses = False, 0
         if self.max_update_lag > 0:
@@ -135,7 +138,7 @@ class TrainerNode(Node):
             self.pace_clients = [(self.create_client(Trigger, service_name(s, 'pause')),
                                   self.create_client(Trigger, service_name(s, 'resume'))) for s in self.sources]
             self.call_sources(1, quiet=True)  # a predecessor killed while pausing them left them waiting
-            self.create_timer(0.05, self.pace)
+            wall_timer(self, 0.05, self.pace)
         self.publish_actor()  # the explorer can start at once (random-initialised actor before learning)
         self.get_logger().info('%s on %s from %s: utd %.2f, learning_starts %d, checkpoint every %d updates -> %s' % (
             cfg['algo'], env, [transitions_topic(s) for s in self.sources], self.learner.utd,

@@ -120,11 +120,16 @@ class Acknowledger:
     """A consumer's half of the bridges' flow control (sim_bridge/flow.py). Per source: the bridge index it
     expects next, published as diagnostic_msgs/KeyValue (key = this node and process, value = the index;
     -1 until it took anything) on that source's `transitions_ack` every `every` transitions taken, and on
-    every `beat()` (the node's timer), which also tells the bridge the consumer is alive."""
+    every `beat()` (the node's timer), which also tells the bridge the consumer is alive.
 
-    def __init__(self, node, topics: dict, qos=ACK_QOS, every: int = 32):
+    `subscriptions` (source -> the transitions subscription): beat a source only once that subscription
+    has matched its publisher, so a bridge waiting for consumers (wait_for_consumers) starts only when
+    this consumer can already receive (DDS discovery matches the two directions at different times)."""
+
+    def __init__(self, node, topics: dict, qos=ACK_QOS, every: int = 32, subscriptions=None):
         self.key = '%s#%d' % (node.get_fully_qualified_name(), os.getpid())
         self.pubs = {src: node.create_publisher(KeyValue, topic, qos) for src, topic in topics.items()}
+        self.subscriptions = subscriptions or {}
         self.next = {src: -1 for src in topics}
         self.sent = dict(self.next)
         self.every = every
@@ -137,7 +142,9 @@ class Acknowledger:
 
     def beat(self):
         for source in self.pubs:
-            self._send(source)
+            sub = self.subscriptions.get(source)
+            if sub is None or sub.get_publisher_count():  # (no publisher: no bridge there to tell)
+                self._send(source)
 
     def _send(self, source):
         self.sent[source] = self.next[source]

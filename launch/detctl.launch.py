@@ -38,7 +38,10 @@ def generate_launch_description():
     sim_time = PythonExpression(["'", cfg['use_sim_time'], "' == 'true'"])
     nodes = [
         Node(package='detctl_ros', executable='sim_bridge', name='sim_bridge', namespace=cfg['namespace'],
-             parameters=[{'env': cfg['env'], 'mode': cfg['mode'], 'seed': cfg['seed']}], output='screen'),
+             parameters=[{'env': cfg['env'], 'mode': cfg['mode'], 'seed': cfg['seed'],
+                          # with the trainer: no state before it can receive, so it has every transition
+                          'wait_for_consumers': PythonExpression(["1 if '", cfg['trainer'], "' == 'true' else 0"])}],
+             output='screen'),
         Node(package='detctl_ros', executable='policy_node', name='policy_node', namespace=cfg['namespace'],
              parameters=[{'checkpoint': cfg['checkpoint'], 'use_sim_time': sim_time,
                           'mode': PythonExpression(["'explore' if '", cfg['explore'], "' == 'true' else 'deterministic'"]),

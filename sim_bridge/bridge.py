@@ -139,7 +139,23 @@ class Throttle:
 
 # every reason a command can be refused (the names are the counter names on /diagnostics)
 REJECT_REASONS = ('empty', 'wrong_length', 'non_finite', 'absurd_magnitude', 'before_first_state',
-                  'burst', 'while_paused_extra', 'episode_over')
+                  'burst', 'while_paused_extra', 'episode_over', 'stale_resend')
+
+# A lockstep answer sent again (policy_node: the bridge kept republishing the state, so the first copy was
+# lost) names the state it answers: layout.dim[0].label = 'answers_stamp_ns:<stamp in ns>'. A first answer
+# carries no label (any forward_command_controller-style publisher works); a resend that arrives after the
+# bridge moved on must not be taken as the answer to the next state.
+ANSWERS_LABEL = 'answers_stamp_ns:'
+
+
+def answered_stamp(label: str):
+    """The state stamp (ns) a resent command names, or None for a plain command."""
+    if not label.startswith(ANSWERS_LABEL):
+        return None
+    try:
+        return int(label[len(ANSWERS_LABEL):])
+    except ValueError:
+        return -1  # malformed: answers no state
 
 
 class Bridge:
@@ -209,6 +225,7 @@ class Bridge:
             'burst': 'more than one effort command for one lockstep state; only the first is applied',
             'while_paused_extra': 'extra effort command while paused; the first one waits for resume',
             'episode_over': 'effort command after the episode ended (auto_reset is off; call reset)',
+            'stale_resend': 'a resent answer to an earlier state (its answers_stamp_ns is not the current state)',
         }[reason]
 
     # ------------------------------------------------------------------------- episodes

@@ -19,7 +19,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
 from detctl_ros.transition_msg import unpack_transition
@@ -142,8 +142,10 @@ class Probe:
         return float(self.diag[key])
 
     # -------------------------------------------------------------------------------- acting
-    def send(self, efforts):
+    def send(self, efforts, label=None):
         m = Float64MultiArray()
+        if label is not None:  # e.g. a policy_node resend: 'answers_stamp_ns:<stamp>'
+            m.layout.dim = [MultiArrayDimension(label=label, size=len(efforts), stride=len(efforts))]
         m.data = [float(v) for v in efforts]
         self.pub.publish(m)
 

@@ -66,6 +66,7 @@ class Probe:
         self.executor.add_node(self.node)
         self.target = node
         self.commands = []   # (monotonic time, np.ndarray)
+        self.command_labels = []  # each command's layout.dim labels (a lockstep resend names its stamp)
         self.diag = {}       # latest DiagnosticStatus values of `node`, as a dict
         n = self.node
         n.create_subscription(Float64MultiArray, ns + 'effort_controller/commands', self._on_cmd, QOS)
@@ -79,6 +80,7 @@ class Probe:
 
     def _on_cmd(self, msg):
         self.commands.append((time.monotonic(), np.array(msg.data, dtype=np.float64)))
+        self.command_labels.append([d.label for d in msg.layout.dim])
 
     def _on_diag(self, msg):
         for st in msg.status:

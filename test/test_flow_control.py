@@ -6,6 +6,7 @@ acknowledging with the same `Acknowledger` the trainer uses. Without flow contro
 consumer loses transitions: the check that the mechanism, not luck, keeps the stream whole. A consumer that
 gets stuck holds the bridge while it lives, and stops holding it as soon as it exits.
 """
+import re
 import time
 
 import pytest
@@ -113,3 +114,34 @@ def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
         if not closed:
             consumer.close()
         watcher.close()
+
+
+def test_a_bridge_waiting_for_a_consumer_starts_once_it_can_receive_and_it_gets_index_0(tmp_path, actor):
+    """wait_for_consumers:=1: the explorer is up but the bridge publishes no state until a consumer both
+    matched its transitions and acknowledges (it does once its reader matched the bridge's writer); that
+    consumer then has the stream from index 0, with nothing before it lost."""
+    procs = [explorer(tmp_path, actor, sigma=0.8), bridge(tmp_path, wait_for_consumers=1)]
+    watcher = Probe('bridge_watcher')
+    consumer = None
+    try:
+        status = bridge_status()
+        assert watcher.spin_until(lambda: watcher.value(status, 'index', int) is not None, 60, procs)
+        watcher.spin_for(3.0)  # the explorer is ready to answer; the bridge keeps waiting
+        assert watcher.value(status, 'index', int) == 0 and watcher.value(status, 'steps', int) == 0, watcher.dump()
+        assert 'waiting for 1 transitions consumer(s)' in procs[1].text()
+        consumer = Probe('late_consumer')
+        got = []
+        sub = consumer.node.create_subscription(
+            Float64MultiArray, '/transitions', lambda m: (got.append(unpack_transition(m)['index']),
+                                                         acks.took('', got[-1])), READER_QOS)
+        acks = Acknowledger(consumer.node, {'': '/transitions_ack'}, every=4, subscriptions={'': sub})
+        consumer.node.create_timer(0.1, acks.beat)
+        assert consumer.spin_until(lambda: len(got) >= 300, 60, procs), (len(got), procs[1].text()[-2000:])
+        assert got[:300] == list(range(300))
+        assert re.search(r'1 transitions consumer\(s\) after [\d.]+ s: starting', procs[1].text())
+    finally:
+        for p in reversed(procs):
+            p.stop()
+        watcher.close()
+        if consumer is not None:
+            consumer.close()

@@ -108,7 +108,7 @@ def launched_nodes(overrides):
 def test_launch_defaults_start_bridge_and_policy_only():
     nodes = launched_nodes({})
     assert [(exe, name) for exe, name, _, _ in nodes] == [('sim_bridge', 'sim_bridge'), ('policy_node', 'policy_node')]
-    assert nodes[0][3] == {'env': 'Hopper-v5', 'mode': 'lockstep', 'seed': 0}
+    assert nodes[0][3] == {'env': 'Hopper-v5', 'mode': 'lockstep', 'seed': 0, 'wait_for_consumers': 0}
     assert nodes[1][3]['mode'] == 'deterministic' and nodes[1][3]['follow_topic'] == ''
     assert nodes[1][3]['use_sim_time'] is True
 
@@ -136,6 +136,8 @@ def test_launch_with_trainer_runs_the_learning_loop_over_topics(tmp_path):
         assert ok, (probe.diag.get(status), [p.text()[-1500:] for p in procs])
         assert probe.value(status, 'missing', int) == 0
         assert 'the first announced checkpoint' in procs[1].text(), procs[1].text()[-2000:]
+        # the bridge waited for the trainer (wait_for_consumers): it has the stream from index 0
+        assert probe.value(status, 'before_join', int) == 0 and 'consumer(s) after' in procs[0].text()
     finally:
         for p in reversed(procs):
             p.stop()

@@ -131,6 +131,24 @@ def test_every_bad_input_gets_a_safe_command_and_a_counter(hopper, mode):
     assert core.answered == 2 and core.republished == 6
 
 
+def test_resend_repeats_the_answer_to_the_newest_stamp_without_a_new_actor_call(hopper):
+    env = gym.make('Hopper-v5')
+    env.reset(seed=0)
+    names, pos, vel, _ = ros_view(env)
+    core = PolicyCore(Served(hopper, 'h'))
+    assert core.resend() is None  # nothing answered yet: nothing to repeat
+    first = core.on_joint_state(SEC, names, pos, vel)
+    again = core.on_joint_state(SEC, names, pos + 1.0, vel)  # republished: not answered, marked as such
+    assert again.effort is None and again.republished and not first.republished
+    stamp, eff = core.resend()
+    assert stamp == SEC and eff.tobytes() == first.effort.tobytes() and eff is not first.effort
+    assert core.answered == 1  # no second actor call
+    bad = core.on_joint_state(2 * SEC, names[1:], pos[1:], vel[1:])  # a rejected state is answered too
+    assert bad.reason == 'missing_joint' and core.resend()[0] == 2 * SEC and not core.resend()[1].any()
+    core.reset_inputs()
+    assert core.resend() is None
+
+
 def test_actor_nan_never_reaches_the_wire(hopper):
     actor = make_actor('Hopper-v5', seed=1)
     with torch.no_grad():

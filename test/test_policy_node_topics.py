@@ -78,6 +78,26 @@ def test_actions_by_name_equal_in_process_bytes(served, reference):
     assert probe.send_state(2 * SEC, r['names'], r['pos'], r['vel'], timeout=0.5) is None
 
 
+def test_a_state_still_republished_long_after_its_answer_gets_the_same_answer_again(served, reference):
+    """The lockstep bridge republishes a state until it gets an answer. One republished while the answer
+    may still be on its way is not answered twice; one republished `lockstep_resend` (0.5 s) after it means
+    the answer was lost (published before the bridge's subscription matched): the same command goes again,
+    naming the stamp it answers, so the bridge cannot take it for the answer to a later state."""
+    proc, probe = served
+    r = reference
+    stamp = 5 * SEC  # between the stamps of the tests before and after (the module shares one node)
+    first = probe.send_state(stamp, r['names'], r['pos'], r['vel'])
+    t_first = probe.commands[-1][0]
+    assert first.tobytes() == r['effort'].tobytes() and probe.command_labels[-1] == []
+    assert probe.send_state(stamp, r['names'], r['pos'], r['vel'], timeout=0.2) is None  # too soon
+    probe.spin_for(max(0.0, t_first + 0.7 - time.monotonic()))
+    again = probe.send_state(stamp, r['names'], r['pos'] + 1.0, r['vel'])  # values ignored: a repeat
+    assert again is not None and again.tobytes() == first.tobytes()
+    assert probe.command_labels[-1] == ['answers_stamp_ns:%d' % stamp]
+    assert probe.spin_until(lambda: probe.diag.get('resends') == '1', 3), probe.diag
+    assert 'sent it again' in proc.text()
+
+
 def test_every_bad_input_is_safe_logged_counted(served, reference):
     proc, probe = served
     r = reference

@@ -138,6 +138,23 @@ def test_republish_same_stamp_and_one_step_per_command(start):
     assert new == {stamp + 40_000_000}
 
 
+def test_a_resent_answer_steps_only_the_state_it_names(start):
+    """policy_node resends a lost lockstep answer naming its stamp; one naming an earlier state (the bridge
+    got the first copy after all and moved on) or a malformed one is refused, never applied to this state."""
+    proc, probe = start('/rsd', env='InvertedPendulum-v5', seed=1)
+    stamp, _, _ = probe.wait_unanswered()
+    n_tr = len(probe.transitions)
+    probe.send([0.5], label='answers_stamp_ns:%d' % (stamp - 40_000_000))
+    probe.send([0.5], label='answers_stamp_ns:garbage')
+    probe.spin_for(0.4)
+    assert len(probe.transitions) == n_tr and probe.latest()[0] == stamp
+    assert probe.counter('stale_resend') == 2 and 'a resent answer to an earlier state' in proc.output()
+    probe.answer(stamp, [])  # (recorded as answered; the empty command itself is refused)
+    probe.send([0.5], label='answers_stamp_ns:%d' % stamp)
+    probe.spin_for(0.4)
+    assert len(probe.transitions) == n_tr + 1 and probe.transitions[-1]['action'][0] > 0  # 0.5 through the gear
+
+
 def test_reset_service_reseeds_from_seed_and_episode(start):
     seed = 11
     proc, probe = start('/rst', env='Hopper-v5', seed=seed)

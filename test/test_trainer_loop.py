@@ -36,7 +36,7 @@ def test_bridge_explorer_trainer_loop_learns_inverted_pendulum(tmp_path):
         procs.append(t)
         latest = os.path.join(run, 'checkpoints', 'latest')
         assert wait_file(os.path.join(latest, 'manifest.json'), 90, t), 'trainer wrote no initial actor'
-        procs += [bridge(tmp_path, seed=0), explorer(tmp_path, latest, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000)]
+        procs += [bridge(tmp_path, seed=0, wait_for_consumers=1), explorer(tmp_path, latest, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000)]
         seen = {}
 
         def progress():

@@ -23,11 +23,12 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
     tr = lambda key, src=None: probe.value(trainer_status(src), key, int, -1)  # noqa: E731
     try:
         assert wait_file(os.path.join(latest, 'manifest.json'), 90, t)
-        bridges = [bridge(tmp_path, ns=ns, seed=i) for i, ns in enumerate(NS)]
+        # each bridge starts once the trainer can receive from it (wait_for_consumers): its stream from index 0
+        bridges = [bridge(tmp_path, ns=ns, seed=i, wait_for_consumers=1) for i, ns in enumerate(NS)]
         explorers = [explorer(tmp_path, latest, ns=ns, seed=i) for i, ns in enumerate(NS)]
         procs += bridges + explorers
         assert probe.spin_until(lambda: tr('updates') >= 300 and tr('persists') >= 1 and all(
-            tr('received', ns) > 500 for ns in NS), 180, procs), probe.diag.get(trainer_status())
+            tr('received', ns) > 500 for ns in NS), 180, procs), probe.dump()
 
         # Stop acting: the lockstep bridges stop stepping; then count. received == published for both.
         for e in explorers:
@@ -37,14 +38,16 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         for ns in NS:
             published = probe.value(bridge_status(ns), 'index', int)  # the bridge's own transition count
             assert published and published > 500
-            assert probe.spin_until(lambda: tr('received', ns) == published, 5), (ns, published, probe.diag)
+            assert probe.spin_until(lambda: tr('received', ns) == published, 5), '%s published %s %s' % (ns, published, probe.dump())
             assert tr('published', ns) == published and tr('missing', ns) == 0 and tr('gaps', ns) == 0
         assert tr('replay_size') == sum(tr('received', ns) for ns in NS)
 
         # Act again on /env0 only, let a persist happen, then SIGKILL the trainer with data still flowing.
         procs.append(explorer(tmp_path, latest, ns=NS[0], seed=7))
+        received0 = tr('received', NS[0])
+        assert probe.spin_until(lambda: tr('received', NS[0]) > received0 + 200, 60, procs), probe.dump()
         persists = tr('persists')
-        assert probe.spin_until(lambda: tr('persists') >= persists + 2, 60, procs), probe.diag
+        assert probe.spin_until(lambda: tr('persists') >= persists + 2, 60, procs), probe.dump()
         probe.spin_for(0.5)
         t.p.send_signal(signal.SIGKILL)
         t.p.wait(10)
@@ -64,7 +67,7 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         assert m and [int(x) for x in m.groups()] == [saved['inserted'], saved_updates, saved['inserted']], m
         # learning and ingest continue past the persisted counts
         assert probe.spin_until(lambda: probe.fresh(trainer_status()) is not None and tr('updates') > saved_updates
-                                + 100 and tr('replay_size') > saved['inserted'] + 100, 90, procs), probe.diag
+                                + 100 and tr('replay_size') > saved['inserted'] + 100, 90, procs), probe.dump()
 
         # What the kill lost is reported, not hidden: on /env0 received + missing == published exactly,
         # and missing is at most what was published between the last persist and the restart.
@@ -72,7 +75,7 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         procs.pop(-2)
         probe.spin_for(2.0)
         pub0 = probe.value(bridge_status(NS[0]), 'index', int)
-        assert probe.spin_until(lambda: tr('published', NS[0]) == pub0, 10), (pub0, probe.diag)
+        assert probe.spin_until(lambda: tr('published', NS[0]) == pub0, 10), 'published %s %s' % (pub0, probe.dump())
         assert tr('received', NS[0]) + tr('missing', NS[0]) == pub0
         assert 0 < tr('missing', NS[0]) < pub0 - saved['sources'][NS[0]]['received']
         assert tr('missing', NS[1]) == 0  # the idle source lost nothing
@@ -83,16 +86,16 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         old_published, old_received = tr('published', NS[1]), tr('received', NS[1])
         assert bridges[1].stop(signal.SIGTERM) == 0
         procs.remove(bridges[1])
-        procs += [bridge(tmp_path, ns=NS[1], seed=11), explorer(tmp_path, latest, ns=NS[1], seed=11)]
+        procs += [bridge(tmp_path, ns=NS[1], seed=11, wait_for_consumers=1), explorer(tmp_path, latest, ns=NS[1], seed=11)]
         assert probe.spin_until(lambda: tr('restarts', NS[1]) == 1 and tr('received', NS[1]) > old_received + 200,
-                                60, procs), probe.diag
-        assert tr('rejected_duplicate') == 0 and tr('missing', NS[1]) == 0, probe.diag
+                                60, procs), probe.dump()
+        assert tr('rejected_duplicate') == 0 and tr('missing', NS[1]) == 0, probe.dump()
         procs[-1].stop()
         procs.pop()
         probe.spin_for(2.0)
         pub1 = probe.value(bridge_status(NS[1]), 'index', int)  # the new session's own count
-        assert probe.spin_until(lambda: tr('published', NS[1]) == old_published + pub1, 10), (pub1, probe.diag)
-        assert tr('received', NS[1]) + tr('before_join', NS[1]) == tr('published', NS[1])
+        assert probe.spin_until(lambda: tr('published', NS[1]) == old_published + pub1, 10), 'published %s %s' % (pub1, probe.dump())
+        assert tr('received', NS[1]) == tr('published', NS[1]) and tr('before_join', NS[1]) == 0
 
         # SIGTERM persists first and exits cleanly
         assert t2.stop(signal.SIGTERM) == 0

@@ -106,6 +106,12 @@ class Probe:
         d = self.diag.get(status)
         return d if d is not None and time.monotonic() - d['_t'] < seconds else None
 
+    def dump(self):
+        """Every status's newest values, one per line (an assertion message pytest does not truncate)."""
+        now = time.monotonic()
+        return '\n' + '\n'.join('%s (%.1f s ago): %s' % (name, now - d['_t'], {k: v for k, v in d.items() if k != '_t'})
+                                for name, d in sorted(self.diag.items()))
+
     def close(self):
         self.executor.shutdown()
         self.node.destroy_node()
