@@ -101,9 +101,10 @@ class PolicyNode(LifecycleNode):
         self.declare_parameter('env_spec_topic', 'env_spec', d('latched std_msgs/String (JSON) where a sim_bridge '
                                                                'announces its command joint order and gears; '
                                                                'checked against the checkpoint ("" = off)'))
-        self.declare_parameter('lockstep_resend', 0.5, d(
-            's; a state republished with a stamp answered at least this long ago means the bridge never got '
-            'the answer: send the same command again, naming the stamp it answers (0 = never)'))
+        self.declare_parameter('lockstep_resend', 0.5, ParameterDescriptor(
+            description='s; a state republished with a stamp answered at least this long ago means the bridge '
+                        'never got the answer: send the same command again, naming the stamp it answers '
+                        '(0 = never)', read_only=True))
         self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
                                                         "'single', 'events' or 'multi' (rclpy executors)"))
 
@@ -127,7 +128,7 @@ class PolicyNode(LifecycleNode):
         self._cmd = Float64MultiArray()
         self._resend_cmd = Float64MultiArray()
         self.resend_after = float(self.get_parameter('lockstep_resend').value)
-        self.last_command_t = 0.0   # monotonic time of the last command published
+        self.answer_t = 0.0         # monotonic time the newest stamp was answered (or last resent)
         self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
         self.unmatched = 0          # states left unanswered: nobody subscribed to our commands yet
 
@@ -234,7 +235,8 @@ class PolicyNode(LifecycleNode):
 
     def _resend_if_lost(self, core):
         now = time.monotonic()
-        if self.resend_after <= 0 or now - self.last_command_t < self.resend_after:
+        waited = now - self.answer_t
+        if self.resend_after <= 0 or waited < self.resend_after:
             return  # republished while our answer may still be on its way
         got = core.resend()
         if got is None:
@@ -245,11 +247,10 @@ class PolicyNode(LifecycleNode):
                                             stride=effort.size)]
         m.data = array.array('d', effort.tobytes())
         self.pub.publish(m)
-        self.last_command_t = now
+        self.answer_t = now
         self.resends += 1
         self.get_logger().warning('lockstep: state %d ns republished %.2f s after our answer: sent it again '
-                                  '[%d so far]' % (stamp_ns, self.resend_after, self.resends),
-                                  throttle_duration_sec=1.0)
+                                  '[%d so far]' % (stamp_ns, waited, self.resends), throttle_duration_sec=1.0)
 
     def on_odom(self, msg):
         core = self.core
@@ -272,12 +273,12 @@ class PolicyNode(LifecycleNode):
         if d.obs is not None:
             self.last_obs = d.obs
         self._publish(d.effort)
+        self.answer_t = time.monotonic()
         self.latency.add(time.perf_counter() - t0)
 
     def _publish(self, effort):
         self._cmd.data = array.array('d', effort.tobytes())
         self.pub.publish(self._cmd)
-        self.last_command_t = time.monotonic()
         self.command_rate.tick()
 
     def publish_zero(self, why):
@@ -295,6 +296,8 @@ class PolicyNode(LifecycleNode):
     def on_watchdog(self):
         self._swap_if_ready()  # same thread as the state callback: still between two commands
         if self.active and self.watchdog.check(time.monotonic()):
+            if (self.sim_spec or {}).get('mode') == 'lockstep':
+                return  # a lockstep sim only steps on answers; a zero now would be taken as one (paused sim)
             self.watchdog_trips += 1
             self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
                                       % self.watchdog.timeout)
@@ -425,7 +428,13 @@ class PolicyNode(LifecycleNode):
         except ValueError as e:
             self.get_logger().warning('env_spec is not JSON (%s); not checked' % e)
             return
+        old = (self.sim_spec or {}).get('session')
         self.sim_spec = doc
+        if old is not None and doc.get('session') != old and self.core is not None:
+            # a restarted bridge numbers its stamps from 0 again: they are new states, not out of order
+            self.core.reset_inputs()
+            self.get_logger().info('the simulator restarted (session %s -> %s): stamps start again'
+                                   % (old, doc.get('session')))
         self._check_sim_spec()
 
     def _check_sim_spec(self):

@@ -65,7 +65,7 @@ def run(args):
         from detctl_ros.transition_msg import Acknowledger, TransitionError, unpack_transition
         if type_name != 'std_msgs/msg/Float64MultiArray' or not topic.endswith('/transitions'):
             return None
-        ack = Acknowledger(node, {topic: topic + '_ack'})
+        ack = Acknowledger(node, {topic: topic + '_ack'})  # told its subscription below (beats once matched)
         acks[topic] = ack
 
         def took(data):
@@ -84,8 +84,10 @@ def run(args):
             total[0] += 1
             if took is not None:
                 took(data)
-        node.create_subscription(message_class(type_name), topic, on_message, _subscription_qos(infos, args.depth),
-                                 raw=True)
+        sub = node.create_subscription(message_class(type_name), topic, on_message,
+                                       _subscription_qos(infos, args.depth), raw=True)
+        if took is not None:
+            acks[topic].subscriptions[topic] = sub
 
     try:
         pending = {}

@@ -231,7 +231,7 @@ class SimBridgeNode(Node):
         # both directions of discovery: our writer matched their readers, and they acknowledge (a consumer
         # acknowledges once its reader matched our writer: transition_msg.Acknowledger)
         n = self.wait_for_consumers
-        return len(self.flow.consumers) >= n and self.pub_transitions.get_subscription_count() >= n
+        return self.flow.live(time.monotonic()) >= n and self.pub_transitions.get_subscription_count() >= n
 
     def on_wait_tick(self):
         if self.started:  # the reset/resume service started us meanwhile
@@ -614,7 +614,9 @@ class SimBridgeNode(Node):
     def on_resume(self, request, response):
         was = self.paused
         self.paused = False
-        if not self.started:
+        if not self.started and self.wait_for_consumers > 0:
+            pass  # still waiting for consumers: on_wait_tick starts it (reset is the explicit override)
+        elif not self.started:
             self.start()
         elif self.mode == 'lockstep' and self.held is not None:
             self.release_held()

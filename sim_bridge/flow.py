@@ -50,6 +50,11 @@ class AckWindow:
             del self.consumers[key]
             self.expired.append(key)
 
+    def live(self, now: float) -> int:
+        """How many consumers acknowledged within `timeout`."""
+        self._prune(now)
+        return len(self.consumers)
+
     def behind(self, published: int, now: float) -> int:
         """Transitions the slowest live consumer has not taken yet (0 without consumers)."""
         self._prune(now)

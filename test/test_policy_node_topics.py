@@ -299,3 +299,63 @@ def test_sigterm_publishes_zero_effort_and_exits_cleanly(served, reference):
     assert probe.spin_until(lambda: len(probe.commands) > k, 5)
     assert not probe.commands[-1][1].any()
     assert proc.p.wait(10) == 0
+
+
+def test_a_lockstep_sim_gets_no_watchdog_zero_and_a_restarted_one_is_served_from_its_first_stamp(ckpt, reference,
+                                                                                                  tmp_path):
+    """env_spec says lockstep: silence is the sim waiting (paused, holding for a consumer), so no watchdog
+    zero, which it would take as an answer. A new env_spec session (the bridge restarted, stamps from 0
+    again): its states are served, not refused as out of order."""
+    import json
+    from std_msgs.msg import String
+    from detctl_ros.policy_node import ANNOUNCE_QOS
+    r = reference
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': 0.3, 'watchdog_period': 0.05,
+                                'diagnostics_period': 0.25}, str(tmp_path))
+    probe = Probe('probe_lockstep')
+    spec = probe.node.create_publisher(String, 'env_spec', ANNOUNCE_QOS)
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20)
+        spec.publish(String(data=json.dumps({'mode': 'lockstep', 'session': 1})))
+        probe.spin_for(0.5)
+        assert probe.send_state(50 * SEC, r['names'], r['pos'], r['vel']).tobytes() == r['effort'].tobytes()
+        k = len(probe.commands)
+        probe.spin_for(1.0)  # > watchdog_timeout of silence
+        assert len(probe.commands) == k, 'a watchdog zero went to a lockstep sim'
+        spec.publish(String(data=json.dumps({'mode': 'lockstep', 'session': 2})))
+        assert probe.spin_until(lambda: 'the simulator restarted' in proc.text(), 5), proc.text()[-2000:]
+        again = probe.send_state(1 * SEC, r['names'], r['pos'], r['vel'])
+        assert again is not None and again.tobytes() == r['effort'].tobytes(), again
+    finally:
+        probe.close()
+        proc.stop()
+
+
+def test_no_answer_while_nobody_subscribes_and_the_stamp_is_answered_once_someone_does(ckpt, reference, tmp_path):
+    """An answer published before any subscriber matched would be lost and its stamp spent (a lockstep
+    bridge would then wait for ever): the node leaves the state unanswered until a subscriber is there."""
+    from std_msgs.msg import Float64MultiArray
+    from policy_node_harness import QOS
+    r = reference
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': 0.0, 'diagnostics_period': 0.25},
+                str(tmp_path), ros_args=['-r', 'effort_controller/commands:=/nowhere'])
+    probe = Probe('probe_unmatched')
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20)
+        assert probe.send_state(7 * SEC, r['names'], r['pos'], r['vel'], timeout=0.5) is None  # (not ours either)
+        assert probe.spin_until(lambda: int(probe.diag.get('unanswered_no_subscriber', 0)) >= 1, 5), probe.diag
+        got = []
+        sub = probe.node.create_subscription(Float64MultiArray, '/nowhere', lambda m: got.append(
+            (list(m.data), [d.label for d in m.layout.dim])), QOS)
+        assert probe.spin_until(lambda: sub.get_publisher_count() > 0, 10)
+        probe.spin_for(0.5)  # the node's publisher matches us too
+        probe.send_state(7 * SEC, r['names'], r['pos'], r['vel'], wait=False)  # the same stamp, republished
+        assert probe.spin_until(lambda: got, 5), 'the unanswered stamp was spent'
+        assert np.array(got[0][0]).tobytes() == r['effort'].tobytes()
+        assert got[0][1] == [], 'a first answer, not a resend of one lost earlier'
+        assert probe.spin_until(lambda: probe.diag.get('commands') == '1', 3), probe.diag
+    finally:
+        probe.close()
+        proc.stop()

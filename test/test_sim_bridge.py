@@ -142,9 +142,12 @@ def test_a_resent_answer_steps_only_the_state_it_names(start):
     """policy_node resends a lost lockstep answer naming its stamp; one naming an earlier state (the bridge
     got the first copy after all and moved on) or a malformed one is refused, never applied to this state."""
     proc, probe = start('/rsd', env='InvertedPendulum-v5', seed=1)
+    old, _, _ = probe.wait_unanswered()
+    probe.answer(old, [0.1])  # the first copy did arrive: the bridge steps and moves on
     stamp, _, _ = probe.wait_unanswered()
+    probe.transition_for(stamp)  # (the step's transition may arrive after the new state)
     n_tr = len(probe.transitions)
-    probe.send([0.5], label='answers_stamp_ns:%d' % (stamp - 40_000_000))
+    probe.send([0.5], label='answers_stamp_ns:%d' % old)  # the resend of that answer, arriving late
     probe.send([0.5], label='answers_stamp_ns:garbage')
     probe.spin_for(0.4)
     assert len(probe.transitions) == n_tr and probe.latest()[0] == stamp
