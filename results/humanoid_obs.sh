@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Humanoid TD3: does the ROS-observable observation (qpos/qvel/actuator forces only, the profile's env_kwargs)
+# explain the slow learning? The same run (seed 0, same settings) on Gymnasium's full observation (com
+# inertia, com velocity, contact forces), 300k steps, then the two runs' evaluations side by side at equal
+# steps. Resumable: rerun to continue. The ROS-observable run is results/train.sh td3 Humanoid-v5 0.
+# Usage: nohup results/humanoid_obs.sh >> runs/results/humanoid_td3_fullobs_s0.log 2>&1 &
+#        results/humanoid_obs.sh --compare      (only print the comparison)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ "${1:-}" != "--compare" ]; then
+  RUN_NAME=td3-fullobs-s0 results/train.sh td3 Humanoid-v5 0 --set 'env_kwargs={}' --set total_steps=300000 || true
+fi
+.venv/bin/python - <<'PY'
+import csv
+def evals(run):
+    with open('runs/results/Humanoid-v5/%s/evals.csv' % run) as f:
+        return {int(r['step']): float(r['mean']) for r in csv.DictReader(f)}
+ros, full = evals('td3-s0'), evals('td3-fullobs-s0')
+steps = sorted(set(ros) & set(full))
+print('step     ROS-observable obs   full obs (10 episodes each, deterministic)')
+for s in steps:
+    if s % 25000 == 0:
+        print('%7d  %10.1f          %10.1f' % (s, ros[s], full[s]))
+for lo, hi in ((100000, 200000), (200000, 300000)):
+    a = [ros[s] for s in steps if lo < s <= hi]
+    b = [full[s] for s in steps if lo < s <= hi]
+    if a:
+        print('mean of the evaluations in (%dk, %dk]: %.1f vs %.1f (%d each)' % (lo // 1000, hi // 1000,
+              sum(a) / len(a), sum(b) / len(b), len(a)))
+PY
