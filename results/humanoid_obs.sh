@@ -4,16 +4,22 @@
 # inertia, com velocity, contact forces), 300k steps, then the two runs' evaluations side by side at equal
 # steps. Resumable: rerun to continue. The ROS-observable run is results/train.sh td3 Humanoid-v5 0.
 # Usage: nohup results/humanoid_obs.sh >> runs/results/humanoid_td3_fullobs_s0.log 2>&1 &
-#        results/humanoid_obs.sh --compare      (only print the comparison)
+#        results/humanoid_obs.sh --compare      (only copy the evaluation logs and print the comparison)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" != "--compare" ]; then
   RUN_NAME=td3-fullobs-s0 results/train.sh td3 Humanoid-v5 0 --set 'env_kwargs={}' --set total_steps=300000 || true
 fi
+# the small evaluation logs are committed (results/humanoid_obs/<run>/evals.csv); the runs themselves are not
+for run in td3-s0 td3-fullobs-s0; do
+  if [ -f "runs/results/Humanoid-v5/$run/evals.csv" ]; then
+    mkdir -p "results/humanoid_obs/$run" && cp "runs/results/Humanoid-v5/$run/evals.csv" "results/humanoid_obs/$run/"
+  fi
+done
 .venv/bin/python - <<'PY'
 import csv
 def evals(run):
-    with open('runs/results/Humanoid-v5/%s/evals.csv' % run) as f:
+    with open('results/humanoid_obs/%s/evals.csv' % run) as f:
         return {int(r['step']): float(r['mean']) for r in csv.DictReader(f)}
 ros, full = evals('td3-s0'), evals('td3-fullobs-s0')
 steps = sorted(set(ros) & set(full))

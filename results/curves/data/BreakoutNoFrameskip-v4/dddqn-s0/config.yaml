@@ -3,7 +3,7 @@ algo: dddqn
 amp_bf16: false
 batch_size: 32
 buffer_size: 100000
-checkpoint_every: 5000
+checkpoint_every: 20000
 clip_rewards: true
 cnn_channels:
 - 32
@@ -18,9 +18,9 @@ cnn_strides:
 - 2
 - 1
 command: /work/main/.venv/bin/detctl train --algo dddqn --seed 0 --run-dir runs/results/BreakoutNoFrameskip-v4/dddqn-s0
-  --no-progress --set checkpoint_every=10000 --set total_steps=100000 --set eval_every=20000
-  --set checkpoint_every=5000 --set learning_starts=10000 --set eps_fraction=0.2 --set
-  eval_episodes=5 --set tensorboard=false --env BreakoutNoFrameskip-v4
+  --no-progress --set checkpoint_every=10000 --set total_steps=400000 --set eval_every=80000
+  --set checkpoint_every=20000 --set learning_starts=10000 --set eps_fraction=0.2
+  --set eval_episodes=5 --set tensorboard=false --set save_replay=true --env BreakoutNoFrameskip-v4
 double: true
 dueling: true
 env_id: BreakoutNoFrameskip-v4
@@ -32,7 +32,7 @@ eps_schedule: steps
 eps_start: 1.0
 eval_episodes: 5
 eval_epsilon: 0.05
-eval_every: 20000
+eval_every: 80000
 eval_max_steps: 10000
 fire_reset: auto
 frame_skip: 4
@@ -55,7 +55,7 @@ obs_type: pixels
 progress: false
 resume: null
 run_dir: runs/results/BreakoutNoFrameskip-v4/dddqn-s0
-save_replay: false
+save_replay: true
 screen_size: 84
 seed: 0
 stop_return: null
@@ -63,6 +63,6 @@ target_update_every: 1000
 tensorboard: false
 terminal_on_life_loss: true
 threads: 1
-total_steps: 100000
+total_steps: 400000
 train_every: 4
 write_prob: 1.0
