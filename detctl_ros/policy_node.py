@@ -131,6 +131,7 @@ class PolicyNode(LifecycleNode):
         self.answer_t = 0.0         # monotonic time the newest stamp was answered (or last resent)
         self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
         self.unmatched = 0          # states left unanswered: nobody subscribed to our commands yet
+        self.matched = False        # a command subscriber was seen (asked again after a sim restart only)
 
         self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -216,7 +217,7 @@ class PolicyNode(LifecycleNode):
                 self._reject('no_checkpoint', 'no checkpoint announced on %s yet'
                              % self.get_parameter('follow_topic').value, 'no')
             return
-        if not self.pub.get_subscription_count():
+        if not self.matched and not self._command_subscribed():
             # an answer now would be lost, and its stamp spent: a lockstep bridge would wait for ever (its
             # subscription matches our publisher a little after we see its states); it republishes the state
             self.unmatched += 1
@@ -232,6 +233,11 @@ class PolicyNode(LifecycleNode):
             self._resend_if_lost(core)
             return
         self._act(d, t0)
+
+    def _command_subscribed(self):
+        # asked per state only until a subscriber is there (an rmw call, kept off the steady-state path)
+        self.matched = self.pub.get_subscription_count() > 0
+        return self.matched
 
     def _resend_if_lost(self, core):
         now = time.monotonic()
@@ -433,6 +439,7 @@ class PolicyNode(LifecycleNode):
         if old is not None and doc.get('session') != old and self.core is not None:
             # a restarted bridge numbers its stamps from 0 again: they are new states, not out of order
             self.core.reset_inputs()
+            self.matched = False  # its command subscription is a new one: wait until it matched us
             self.get_logger().info('the simulator restarted (session %s -> %s): stamps start again'
                                    % (old, doc.get('session')))
         self._check_sim_spec()

@@ -234,7 +234,7 @@ class SimBridgeNode(Node):
         return self.flow.live(time.monotonic()) >= n and self.pub_transitions.get_subscription_count() >= n
 
     def on_wait_tick(self):
-        if self.started:  # the reset/resume service started us meanwhile
+        if self.started:  # the reset service started us meanwhile
             self.wait_timer.cancel()
             return
         if self.paused or not self.consumers_ready():
