@@ -106,7 +106,12 @@ def main(argv=None):
     node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_cmd, qos)
     node.create_subscription(String, 'episodes', lambda m: episodes.append(json.loads(m.data)), QoSProfile(depth=100))
 
-    bridge = start('detctl_ros.sim_bridge_node', ('env', args.env), ('seed', args.seed), ('mode', args.mode))
+    # the env as the actor was trained on it (its observation blocks, termination, ...): the manifest's kwargs
+    from policies.checkpoint import load_manifest
+    kwargs = load_manifest(checkpoint).get('env_kwargs') or {}
+    extra = [('env_kwargs', "'%s'" % json.dumps(kwargs).replace("'", "''"))] if kwargs else []
+    bridge = start('detctl_ros.sim_bridge_node', ('env', args.env), ('seed', args.seed), ('mode', args.mode),
+                   *extra)
     policy = start('detctl_ros.policy_node', ('checkpoint', checkpoint))
     t0 = time.time()
     status = 0

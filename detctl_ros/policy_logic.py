@@ -20,6 +20,8 @@ REJECT_REASONS = (
     'stale',                # stamp older than max_state_age against the node clock
     'missing_odom',         # floating-base model, no odometry with this stamp
     'bad_odom',             # odometry with NaN/Inf or a zero quaternion
+    'missing_extras',       # the actor needs observation_extras and none came with this stamp
+    'bad_extras',           # observation_extras malformed, of the wrong length or with NaN/Inf
     'actor_non_finite',     # the actor produced NaN/Inf (never published)
     'spec_mismatch',        # the simulator/robot announced command joints or gears this actor cannot drive
     'no_checkpoint',        # explore mode started without a checkpoint: no command until one is announced
@@ -201,17 +203,26 @@ class ExplorationNoise:
         return np.clip(action + self.rng.normal(0.0, s, action.shape) * self.half, self.low, self.high)
 
 
-def checkpoint_problems(manifest, command_joints=None, seen_joints=None):
-    """Why a checkpoint cannot drive these joints (empty list = servable). Pure: manifest dicts only."""
+def extra_names(obs_spec):
+    """Names of the observation elements no joint_states/odom field carries, in observation order."""
+    return [e.get('name') for e in obs_spec['elements'] if e.get('source') not in ('joint_states', 'odom')]
+
+
+def checkpoint_problems(manifest, command_joints=None, seen_joints=None, allow_extras=False):
+    """Why a checkpoint cannot drive these joints (empty list = servable). Pure: manifest dicts only.
+
+    allow_extras: elements outside joint_states/odom are fine (a simulator publishes them on
+    observation_extras); otherwise they make the checkpoint unservable (a robot has no such topic)."""
     probs = []
     obs_spec, act_spec = manifest.get('observation_spec'), manifest.get('action_spec')
     if not isinstance(obs_spec, dict) or 'elements' not in obs_spec:
         return ['manifest has no observation_spec with elements']
     if not isinstance(act_spec, dict) or not act_spec.get('joints') or act_spec.get('gear') is None:
         return ['manifest action_spec names no actuated joints with gear (not a MuJoCo-joint policy)']
-    if not obs_spec.get('ros_observable', all(e.get('source') != 'extra' for e in obs_spec['elements'])):
-        extra = [e.get('name') for e in obs_spec['elements'] if e.get('source') not in ('joint_states', 'odom')]
-        probs.append('observation elements %s are not observable on joint_states/odom' % extra[:6])
+    extra = extra_names(obs_spec)
+    if extra and not allow_extras:
+        probs.append('observation elements %s (%d in all) are not observable on joint_states/odom, only on a '
+                     "simulator's observation_extras" % (extra[:6], len(extra)))
     actor = (manifest.get('networks') or {}).get('actor') or {}
     if actor.get('obs_dim') not in (None, obs_spec.get('dim')):
         probs.append('actor obs_dim %s != observation_spec dim %s' % (actor.get('obs_dim'), obs_spec.get('dim')))
@@ -234,6 +245,15 @@ def bridge_spec_problems(env_spec_doc, manifest):
     -> (command_joints the sim expects or None, [problems]). Gear/range differences mean another robot."""
     probs = []
     act = manifest['action_spec']
+    need = extra_names(manifest['observation_spec'])
+    if need:
+        sim_obs = env_spec_doc.get('observation_spec') or {}
+        have = extra_names(sim_obs) if sim_obs.get('elements') else []
+        if not env_spec_doc.get('observation_extras'):
+            probs.append('the actor needs %d observation_extras values (%s...) and the simulator does not '
+                         'publish observation_extras' % (len(need), need[:3]))
+        elif have != need:
+            probs.append('simulator observation_extras %s != the actor\'s %s' % (have[:6], need[:6]))
     sim_act = env_spec_doc.get('action_spec') or {}
     cj = env_spec_doc.get('command_joints')
     if cj is not None and sorted(cj) != sorted(act['joints']):
@@ -296,7 +316,8 @@ class PolicyCore:
         self.sent = None          # (stamp_ns, effort) of the newest answered stamp: what a resend repeats
         self.last_effort = None
         self.odom = None          # (stamp_ns, dict) latest good odometry
-        self.pending = None       # joint_states waiting for odometry of the same stamp
+        self.extras = None        # (stamp_ns, values) latest good observation_extras
+        self.pending = None       # joint_states waiting for odometry / extras of the same stamp
         self.answered = 0
         self.republished = 0      # same-stamp states not answered twice (the lockstep handshake)
         self.blocked = None       # reason string: every state gets the safe fallback (spec mismatch)
@@ -320,18 +341,67 @@ class PolicyCore:
         """Odometry in: {'position', 'orientation' (w,x,y,z), 'linear', 'angular'}. May complete a pending
         joint state; returns its Decision or None."""
         vals = np.concatenate([odom['position'], odom['orientation'], odom['linear'], odom['angular']])
-        p = self.pending
         if not np.isfinite(vals).all() or not np.any(odom['orientation']):
-            if p is not None and p[0] == stamp_ns:  # the state waiting for this odometry is answered safely
-                self.pending = None
-                return self._answered(stamp_ns, self._fallback('bad_odom', 'odometry has NaN/Inf or a zero quaternion'))
-            return Decision(None, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
+            return self._bad_companion(stamp_ns, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
         self.odom = (stamp_ns, odom)
-        if p is not None and self.gate.classify(p[0]) == 'new' and (
-                p[0] == stamp_ns or (self.odom_skew_ns and abs(p[0] - stamp_ns) <= self.odom_skew_ns)):
+        return self._complete_pending()
+
+    def on_extras(self, stamp_ns, values):
+        """observation_extras in (the simulator-only observation elements, in order). May complete a pending
+        joint state; returns its Decision or None."""
+        values = np.asarray(values, dtype=np.float64)
+        n = len(self.served.obs.extra_index)
+        if len(values) != n:
+            return self._bad_companion(stamp_ns, 'bad_extras', 'observation_extras has %d values, the actor '
+                                       'needs %d' % (len(values), n))
+        if not np.isfinite(values).all():
+            return self._bad_companion(stamp_ns, 'bad_extras', 'observation_extras has NaN/Inf')
+        self.extras = (stamp_ns, values)
+        return self._complete_pending()
+
+    def _bad_companion(self, stamp_ns, reason, detail):
+        p = self.pending
+        if p is not None and p[0] == stamp_ns:  # the state waiting for this message is answered safely
             self.pending = None
-            return self._answer(*p, odom=odom)
-        return None
+            return self._answered(stamp_ns, self._fallback(reason, detail))
+        return Decision(None, reason, detail)
+
+    def _pair(self, stamp_ns):
+        """What a state at stamp_ns gets of the messages it needs besides joint_states:
+        ('ready', kwargs for _answer), ('wait', None) or ('missing', fallback Decision)."""
+        got = {}
+        if self.served.obs.needs_odom:
+            o = self.odom
+            if o is not None and (o[0] == stamp_ns or (
+                    self.odom_skew_ns and abs(o[0] - stamp_ns) <= self.odom_skew_ns)):
+                got['odom'] = o[1]
+            elif o is None or o[0] < stamp_ns or self.odom_skew_ns:
+                return 'wait', None
+            else:
+                return 'missing', self._fallback(
+                    'missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)' % (stamp_ns, o[0]))
+        if self.served.obs.needs_extras:  # from a simulator, with exactly the state's stamp
+            e = self.extras
+            if e is not None and e[0] == stamp_ns:
+                got['extra'] = e[1]
+            elif e is None or e[0] < stamp_ns:
+                return 'wait', None
+            else:
+                return 'missing', self._fallback('missing_extras', 'observation_extras for stamp %d ns never '
+                                                 'came (they are at %d ns)' % (stamp_ns, e[0]))
+        return 'ready', got
+
+    def _complete_pending(self):
+        p = self.pending
+        if p is None or self.gate.classify(p[0]) != 'new':
+            return None
+        status, got = self._pair(p[0])
+        if status == 'wait':
+            return None
+        self.pending = None
+        if status == 'missing':
+            return self._answered(p[0], got)
+        return self._answer(*p, **got)
 
     def on_joint_state(self, stamp_ns, names, position, velocity, effort=None, now_ns=None):
         kind = self.gate.classify(stamp_ns)
@@ -341,18 +411,15 @@ class PolicyCore:
         if kind == 'out_of_order':
             return self._fallback('out_of_order', 'stamp %d ns is older than the last answered %d ns'
                                   % (stamp_ns, self.gate.last))
-        if self.served.obs.needs_odom:
-            o = self.odom
-            paired = o is not None and (o[0] == stamp_ns or (
-                self.odom_skew_ns and abs(o[0] - stamp_ns) <= self.odom_skew_ns))
-            if not paired and (o is None or o[0] < stamp_ns or self.odom_skew_ns):
-                self.pending = (stamp_ns, names, position, velocity, effort, now_ns)  # answered when odom lands
-                return Decision(None)
-            if not paired:
-                return self._answered(stamp_ns, self._fallback(
-                    'missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)' % (stamp_ns, o[0])))
-            return self._answer(stamp_ns, names, position, velocity, effort, now_ns, odom=o[1])
-        return self._answer(stamp_ns, names, position, velocity, effort, now_ns)
+        if self.blocked:  # answered at once (safe fallback), not after companions that may never come
+            return self._answer(stamp_ns, names, position, velocity, effort, now_ns)
+        status, got = self._pair(stamp_ns)
+        if status == 'wait':
+            self.pending = (stamp_ns, names, position, velocity, effort, now_ns)  # answered when they land
+            return Decision(None)
+        if status == 'missing':
+            return self._answered(stamp_ns, got)
+        return self._answer(stamp_ns, names, position, velocity, effort, now_ns, **got)
 
     def _answered(self, stamp_ns, d):
         # One command per stamp, whatever it is: a rejected state republished with the same stamp (the
@@ -361,13 +428,14 @@ class PolicyCore:
         self.sent = (stamp_ns, d.effort)
         return d
 
-    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None):
+    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None):
         if self.blocked:
             return self._answered(stamp_ns, self._fallback('spec_mismatch', self.blocked))
         if self.max_age_ns and now_ns is not None and now_ns - stamp_ns > self.max_age_ns:
             return self._answered(stamp_ns, self._fallback('stale', 'state is %.3f s old (max_state_age %.3f s)'
                                                            % ((now_ns - stamp_ns) / 1e9, self.max_age_ns / 1e9)))
-        return self._answered(stamp_ns, self._serve(stamp_ns, names, position, velocity, effort, odom=odom))
+        return self._answered(stamp_ns, self._serve(stamp_ns, names, position, velocity, effort, odom=odom,
+                                                    extra=extra))
 
     def resend(self):
         """(stamp_ns, effort): the command already sent for the newest answered stamp, the same values
@@ -378,7 +446,7 @@ class PolicyCore:
             return None
         return self.sent[0], self.sent[1].copy()
 
-    def _serve(self, stamp_ns, names, position, velocity, effort=None, odom=None):
+    def _serve(self, stamp_ns, names, position, velocity, effort=None, odom=None, extra=None):
         s = self.served
         n = len(names)
         if len(position) != n or len(velocity) != n:
@@ -392,7 +460,7 @@ class PolicyCore:
             if bad:  # NaN in a joint the observation does not use is ignored, like any extra joint
                 return self._fallback('non_finite', 'NaN/Inf in joint_states for %s' % bad)
         try:
-            obs = s.obs.build(names, position, velocity, effort, odom=odom)
+            obs = s.obs.build(names, position, velocity, effort, odom=odom, extra=extra)
         except KeyError as e:
             if len(set(names)) != n:
                 dup = sorted({x for x in names if list(names).count(x) > 1})
@@ -416,5 +484,6 @@ class PolicyCore:
         self.gate.reset()
         self.sent = None
         self.odom = None
+        self.extras = None
         self.pending = None
         self.last_effort = None

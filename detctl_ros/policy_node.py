@@ -30,6 +30,7 @@ from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNo
                                      RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
 from detctl_ros.spin import init_with_stop_flag, make_executor, spin, wall_timer
+from detctl_ros.transition_msg import TransitionError, unpack_extras
 from sim_bridge.bridge import ANSWERS_LABEL
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
@@ -46,11 +47,12 @@ def checkpoint_id(path, manifest):
                          str(manifest.get('weights_sha256', ''))[:12])
 
 
-def load_served(path, backend='torch', command_joints=None, seen_joints=None, explore=None, probe_obs=None):
+def load_served(path, backend='torch', command_joints=None, seen_joints=None, explore=None, probe_obs=None,
+                allow_extras=False):
     """Load + validate a checkpoint; raises with a clear reason. Runs in the loader thread."""
     from policies.checkpoint import CheckpointError, load_manifest
     manifest = load_manifest(path)  # cheap checks first: a bad manifest fails before any weights are read
-    probs = checkpoint_problems(manifest, command_joints, seen_joints)
+    probs = checkpoint_problems(manifest, command_joints, seen_joints, allow_extras)
     if probs:
         raise CheckpointError('%s cannot drive these joints: %s' % (path, '; '.join(probs)))
     if backend == 'onnx':
@@ -87,6 +89,10 @@ class PolicyNode(LifecycleNode):
         self.declare_parameter('max_state_age', 0.0, d('s; states older than this vs the node clock are '
                                                        'rejected (0=off; use with use_sim_time)'))
         self.declare_parameter('odom_max_skew', 0.0, d('s; 0 pairs odom with joint_states of the same stamp'))
+        self.declare_parameter('observation_extras', True, d('serve actors whose observation has elements no '
+                                                             'joint_states/odom field carries, read from a '
+                                                             'simulator\'s observation_extras topic (false: '
+                                                             'refuse them, as a real robot has no such topic)'))
         self.declare_parameter('mode', 'deterministic', d("'deterministic' or 'explore' (Gaussian noise)"))
         self.declare_parameter('explore_sigma', 0.1, d('explore noise std, fraction of half the action range'))
         self.declare_parameter('explore_sigma_end', -1.0, d('sigma after annealing (<0: no annealing)'))
@@ -137,6 +143,9 @@ class PolicyNode(LifecycleNode):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.sub_joints = self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
         self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
+        self.sub_extras = self.create_subscription(Float64MultiArray, 'observation_extras', self.on_extras,
+                                                   STATE_QOS)
+        self.extras_seen = 0        # observation_extras messages taken (a sim that never sends them: logged)
         self.sim_command_joints = None  # the order a sim_bridge announced on env_spec (adopted if ours is unset)
         self.sim_spec = None
         if self.get_parameter('env_spec_topic').value:
@@ -171,7 +180,7 @@ class PolicyNode(LifecycleNode):
         try:
             self.explore = self._make_explore(path)
             served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
-                                 None, self.explore)
+                                 None, self.explore, allow_extras=self._allow_extras())
             self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
                                    self.get_parameter('max_state_age').value,
                                    self.get_parameter('odom_max_skew').value)
@@ -179,6 +188,11 @@ class PolicyNode(LifecycleNode):
             self.get_logger().error('configure failed: %s' % e)
             return TransitionCallbackReturn.FAILURE
         self._check_sim_spec()
+        if served.obs.needs_extras:
+            self.get_logger().warning(
+                'this actor needs %d observation elements only a simulator publishes (%s, on %s): it cannot '
+                'drive a robot without them' % (len(served.obs.extra_index), served.obs.spec['elements'][
+                    served.obs.extra_index[0]].get('name'), self.sub_extras.topic_name))
         self.get_logger().info('serving %s (%s, %s) -> %s' % (served.checkpoint_id, served.manifest.get('env_id'),
                                self.get_parameter('mode').value, self.core.served.efforts.command_joints))
         return TransitionCallbackReturn.SUCCESS
@@ -232,6 +246,10 @@ class PolicyNode(LifecycleNode):
         if d.republished:
             self._resend_if_lost(core)
             return
+        if d.effort is None and d.reason is None and core.served.obs.needs_extras and not self.extras_seen:
+            self.get_logger().warning('waiting for %s: none received yet (a sim_bridge of the same env publishes '
+                                      'them unless publish_extras:=false)' % self.sub_extras.topic_name,
+                                      throttle_duration_sec=5.0)
         self._act(d, t0)
 
     def _command_subscribed(self):
@@ -268,6 +286,21 @@ class PolicyNode(LifecycleNode):
                 'linear': np.array([v.x, v.y, v.z]), 'angular': np.array([w.x, w.y, w.z])}
         st = msg.header.stamp
         d = core.on_odom(st.sec * 1_000_000_000 + st.nanosec, odom)
+        if d is not None:
+            self._act(d, t0)
+
+    def on_extras(self, msg):
+        core = self.core
+        if not self.active or core is None or not core.served.obs.needs_extras:
+            return
+        t0 = time.perf_counter()
+        try:
+            values, stamp_ns = unpack_extras(msg)
+        except TransitionError as e:
+            self._reject('bad_extras', str(e), 'no')
+            return
+        self.extras_seen += 1
+        d = core.on_extras(stamp_ns, values)
         if d is not None:
             self._act(d, t0)
 
@@ -310,6 +343,9 @@ class PolicyNode(LifecycleNode):
             self.publish_zero('watchdog')
 
     # ------------------------------------------------------------------------------------ hot reload
+    def _allow_extras(self):
+        return bool(self.get_parameter('observation_extras').value)
+
     def _command_joints(self):
         j = [x for x in self.get_parameter('command_joints').value if x] or self.sim_command_joints
         if not j and self.core is not None:
@@ -344,7 +380,7 @@ class PolicyNode(LifecycleNode):
                 if self.explore is None:  # explore mode started without a checkpoint: the noise is made
                     self.explore = self._make_explore(path)  # from the first one's action box
                 served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
-                                     self.seen_joints, self.explore, self.last_obs)
+                                     self.seen_joints, self.explore, self.last_obs, self._allow_extras())
                 probs = bridge_spec_problems(self.sim_spec, served.manifest)[1] if self.sim_spec else []
                 if probs:
                     raise ValueError('the simulator cannot be driven by it: ' + '; '.join(probs))
@@ -393,7 +429,8 @@ class PolicyNode(LifecycleNode):
             if p.name == 'checkpoint' and (self.core is not None or self.awaiting_checkpoint) and p.value:
                 from policies.checkpoint import CheckpointError, load_manifest
                 try:  # quick manifest checks answer the `ros2 param set` at once; weights load in background
-                    probs = checkpoint_problems(load_manifest(p.value), self._command_joints(), self.seen_joints)
+                    probs = checkpoint_problems(load_manifest(p.value), self._command_joints(), self.seen_joints,
+                                                self._allow_extras())
                 except CheckpointError as e:
                     probs = [str(e)]
                 if probs:
@@ -401,7 +438,7 @@ class PolicyNode(LifecycleNode):
                     self.last_reload = 'refused %s: %s' % (p.value, '; '.join(probs))
                     return SetParametersResult(successful=False, reason='; '.join(probs))
                 self.request_reload(p.value, 'parameter')
-            elif p.name in ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period',
+            elif p.name in ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period', 'observation_extras',
                             'diagnostics_period') and self.core is not None:
                 return SetParametersResult(successful=False, reason='%s is read at configure; cleanup and '
                                            'configure again to change it' % p.name)
@@ -489,6 +526,7 @@ class PolicyNode(LifecycleNode):
             'republished_ignored': str(self.core.republished if self.core else 0),
             'resends': str(self.resends),
             'unanswered_no_subscriber': str(self.unmatched),
+            'observation_extras_taken': str(self.extras_seen),
             'rejected_total': str(self.counters.total),
             'watchdog_trips': str(self.watchdog_trips),
             'reloads': str(self.reloads),
@@ -528,7 +566,8 @@ def abandon(node):
 
 def hot_subscriptions(node):
     """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
-    return [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom)]
+    return [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom),
+            (node.sub_extras, node.on_extras)]
 
 
 def finish(node, stop):

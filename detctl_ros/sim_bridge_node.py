@@ -4,7 +4,8 @@
     sim_bridge --ros-args -p model:=/path/robot.xml -p mode:=realtime -r __ns:=/env0
 
 Topics (relative, so a namespace moves them; contract in docs/topics.md): joint_states, odom (floating
-base only), effort_controller/commands (subscribed), transitions, transitions_ack (subscribed), episodes,
+base only), observation_extras (observation values no joint/odom field carries, where the env has them),
+effort_controller/commands (subscribed), transitions, transitions_ack (subscribed), episodes,
 env_spec, /clock, /diagnostics.
 Services: reset, pause, resume (std_srvs/Trigger).
 
@@ -98,6 +99,11 @@ class SimBridgeNode(Node):
             description='publish the first state only once this many transitions consumers (trainer_node, '
                         'detctl record) are matched and acknowledging, so one started first gets every '
                         'transition from index 0; 0 = start at once', **ro))
+        self.declare_parameter('publish_extras', True, ParameterDescriptor(
+            description='publish observation_extras (the observation elements no joint_states/odom field '
+                        'carries, e.g. Humanoid\'s com inertia/velocity and contact forces) with each state, so '
+                        'an actor trained on the full Gymnasium observation can be served; only for envs that '
+                        'have such elements', **ro))
         self.declare_parameter('publish_clock', True, ParameterDescriptor(
             description='publish sim time on clock_topic', **ro))
         self.declare_parameter('clock_topic', '/clock', ParameterDescriptor(
@@ -164,6 +170,11 @@ class SimBridgeNode(Node):
         self.pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS) if self.sim.has_base else None
         self.pub_clock = self.create_publisher(Clock, p('clock_topic'), STATE_QOS) if p('publish_clock') else None
+        # positions of the observation's simulator-only elements in the env's observation vector
+        self.extra_index = np.array([e['index'] for e in self.sim.observation_spec['elements']
+                                     if e['source'] == 'extra'], dtype=np.int64)
+        self.pub_extras = (self.create_publisher(Float64MultiArray, 'observation_extras', STATE_QOS)
+                           if p('publish_extras') and len(self.extra_index) else None)
         self.pub_transitions = self.create_publisher(
             Float64MultiArray, 'transitions',
             QoSProfile(depth=p('transitions_depth'), reliability=ReliabilityPolicy.RELIABLE))
@@ -184,6 +195,7 @@ class SimBridgeNode(Node):
         self.msg_odom.header.frame_id = p('odom_frame')
         self.msg_odom.child_frame_id = p('base_frame')
         self.msg_clock = Clock()
+        self.msg_extras = transition_msg.make_extras_msg(len(self.extra_index))
         obs_dim = int(self.sim.observation_spec['dim'])
         self.msg_transition = transition_msg.make_transition_msg(obs_dim, self.sim.nu)
         # this process's id on the transition stream: consumers tell a restart from old data by it
@@ -261,7 +273,7 @@ class SimBridgeNode(Node):
                'dt': self.sim.dt, 'control_period': self.period,
                'max_episode_steps': self.sim.max_episode_steps, 'joint_states': self.sim.joint_names,
                'command_joints': self.bridge.command_joints, 'transition_fields': list(transition_msg.FIELDS),
-               'session': self.session,
+               'session': self.session, 'observation_extras': self.pub_extras is not None,
                'observation_labels': S.observation_labels(self.sim.observation_spec), **self.sim.spec}
         self.pub_spec.publish(String(data=json.dumps(doc)))
 
@@ -270,6 +282,10 @@ class SimBridgeNode(Node):
             self.state_pub_ns = time.time_ns()  # before the first byte goes out: answers are written later
         sec, nsec = self.bridge.stamp
         pos, vel, eff = self.sim.read_joints()
+        if self.pub_extras is not None:  # first: a policy then has them when the state arrives
+            transition_msg.pack_extras_into(self.msg_extras, self.bridge.obs[self.extra_index],
+                                            sec * 1_000_000_000 + nsec)
+            self.pub_extras.publish(self.msg_extras)
         if self.pub_odom is not None:
             base = self.sim.read_base()
             o = self.msg_odom

@@ -1,6 +1,7 @@
-"""The transition stream message: std_msgs/Float64MultiArray with a labelled, self-describing layout.
+"""The bridge's data streams as std_msgs/Float64MultiArray with labelled, self-describing layouts:
+`transitions` (below) and `observation_extras` (further down).
 
-One message per control step. `layout.dim` lists the segments laid end to end in `data`, each as
+transitions: one message per control step. `layout.dim` lists the segments laid end to end in `data`, each as
 (label, size, stride=size), in this order:
 
     obs[n] action[m] reward[1] next_obs[n] terminated[1] truncated[1] episode[1] step[1] index[1] stamp_ns[1]
@@ -114,6 +115,45 @@ def unpack_transition(msg) -> dict:
             and np.all(np.isfinite(out['action'])) and np.isfinite(out['reward'])):
         raise TransitionError('transition contains NaN or Inf')
     return out
+
+
+# ------------------------------------------------------------------------------ observation_extras
+# The observation elements no joint_states/odom field carries (Humanoid's com inertia and velocity, contact
+# forces; `source: extra` in the env spec), published by sim_bridge per state with that state's stamp so a
+# policy serving an actor trained on the full Gymnasium observation can pair them: `extras[n] stamp_ns[1]`.
+EXTRAS_FIELDS = ('extras', 'stamp_ns')
+
+
+def make_extras_msg(n: int) -> Float64MultiArray:
+    msg = Float64MultiArray()
+    msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label='extras', size=n, stride=n),
+                                       MultiArrayDimension(label='stamp_ns', size=1, stride=1)], data_offset=0)
+    return msg
+
+
+def pack_extras_into(msg, values, stamp_ns: int):
+    buf = np.empty(len(values) + 1)
+    buf[:-1] = values
+    buf[-1] = stamp_ns
+    msg.data = array.array('d', buf.tobytes())
+    return msg
+
+
+def unpack_extras(msg):
+    """Float64MultiArray -> (values float64 array, stamp_ns int); TransitionError if malformed."""
+    labels = tuple(d.label for d in msg.layout.dim)
+    if labels != EXTRAS_FIELDS:
+        raise TransitionError(f'observation_extras layout labels {list(labels)} != {list(EXTRAS_FIELDS)}')
+    n, one = (int(d.size) for d in msg.layout.dim)
+    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) else np.asarray(
+        msg.data, dtype=np.float64)
+    off = int(msg.layout.data_offset)
+    if one != 1 or len(data) != off + n + 1:
+        raise TransitionError(f'observation_extras data has {len(data)} values, layout says {off + n + one}')
+    stamp = data[off + n]
+    if not (np.isfinite(stamp) and stamp == int(stamp) and stamp >= 0):
+        raise TransitionError(f'observation_extras stamp_ns is {stamp}, want a non-negative integer')
+    return data[off:off + n], int(stamp)
 
 
 class Acknowledger:

@@ -390,6 +390,7 @@ class ObservationBuilder:
         self.odom_fields = [els[i]['field'] for i in self.odom_index]
         self.required_joints = sorted(set(self.joint_names))
         self.needs_odom = bool(self.odom_index)
+        self.needs_extras = bool(len(self.extra_index))
         lo = np.full(self.dim, -np.inf)
         hi = np.full(self.dim, np.inf)
         for i, e in enumerate(els):

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
-from detctl_ros.transition_msg import unpack_transition
+from detctl_ros.transition_msg import unpack_extras, unpack_transition
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -77,6 +77,7 @@ class Probe:
         self.node, self.executor, self.ns = node, executor, ns.rstrip('/')
         n = self.ns
         self.states, self.transitions, self.episodes, self.odoms, self.clocks = [], [], [], [], []
+        self.extras = {}  # stamp_ns -> observation_extras values (the first copy)
         self.diag = None
         self.spec = None
         self._subs = [
@@ -88,6 +89,7 @@ class Probe:
                                      QoSProfile(depth=100)),
             node.create_subscription(Odometry, f'{n}/odom', self.odoms.append, STATE_QOS),
             node.create_subscription(Clock, clock_topic, self.clocks.append, STATE_QOS),
+            node.create_subscription(Float64MultiArray, f'{n}/observation_extras', self._on_extras, STATE_QOS),
             node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, QoSProfile(depth=50)),
             node.create_subscription(String, f'{n}/env_spec', self._on_spec, QoSProfile(
                 depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)),
@@ -98,6 +100,10 @@ class Probe:
 
     def _on_state(self, m):
         self.states.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m, time.monotonic()))
+
+    def _on_extras(self, m):
+        values, stamp = unpack_extras(m)
+        self.extras.setdefault(stamp, values.copy())
 
     def _on_transition(self, m):
         self.transitions.append(unpack_transition(m))

@@ -70,6 +70,8 @@ def run_lockstep(ckpt, env_id, seed, logs, env_kwargs=None, node_params=None, br
     # the bridge commands in another order (announced on env_spec): policy_node follows it
     ('Hopper-v5', {}, True, ['foot_joint', 'thigh_joint', 'leg_joint']),
     ('Ant-v5', {'include_cfrc_ext_in_observation': False}, False, None),  # floating base: odom
+    # 286 of its 348 observation values are on no joint_states/odom field: paired from observation_extras
+    ('Humanoid-v5', {}, False, None),
 ])
 def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_path, env_id, kwargs, exact,
                                                        bridge_joints):

@@ -189,6 +189,73 @@ def test_floating_base_pairs_odom_by_stamp_and_matches_env():
     assert d.reason == 'missing_odom' and not d.effort.any()
 
 
+def test_simulator_only_elements_pair_with_odom_by_stamp_in_any_order_and_match_env():
+    """Humanoid's full observation: 286 of 348 values (com inertia/velocity, contact forces) come from the
+    bridge's observation_extras; a state is served once its odometry and extras of the same stamp are in."""
+    actor = make_actor('Humanoid-v5')
+    core = PolicyCore(Served(actor, 'humanoid'))
+    assert core.served.obs.needs_extras and len(core.served.obs.extra_index) == 286
+    env = gym.make('Humanoid-v5')
+    m = env.unwrapped.model
+    vadr = [m.jnt_dofadr[j] for j in S.one_dof_joints(m)]
+    obs, _ = env.reset(seed=3)
+    extra_at = core.served.obs.extra_index
+    for t in range(1, 13):
+        names, pos, vel, odom = ros_view(env)
+        eff = env.unwrapped.data.qfrc_actuator[vadr]
+        msgs = [lambda: core.on_joint_state(t * SEC, names, pos, vel, eff), lambda: core.on_odom(t * SEC, odom),
+                lambda: core.on_extras(t * SEC, obs[extra_at])]
+        order = [(0, 1, 2), (2, 1, 0), (1, 0, 2), (2, 0, 1)][t % 4]
+        out = [msgs[k]() for k in order]
+        assert all(o is None or o.effort is None for o in out[:2]), order  # nothing before the last one
+        d = out[2]
+        assert d.reason is None, d.detail
+        np.testing.assert_allclose(d.obs, obs, rtol=1e-12, atol=1e-12)
+        assert d.action.tobytes() == actor.act(d.obs).tobytes()
+        obs, _, term, _, _ = env.step(S.ActionMap(actor.manifest['action_spec']).effort_to_ctrl(d.effort))
+        if term:
+            break
+    names, pos, vel, odom = ros_view(env)
+    eff = env.unwrapped.data.qfrc_actuator[vadr]
+    good = obs[extra_at]
+    # malformed extras for the waiting state: answered at once with the safe effort
+    core.on_odom(100 * SEC, odom)
+    assert core.on_joint_state(100 * SEC, names, pos, vel, eff).effort is None
+    d = core.on_extras(100 * SEC, good[:-1])
+    assert d.reason == 'bad_extras' and not d.effort.any() and '285 values' in d.detail
+    core.on_odom(101 * SEC, odom)
+    assert core.on_joint_state(101 * SEC, names, pos, vel, eff).effort is None
+    d = core.on_extras(101 * SEC, np.where(np.arange(286) == 5, np.nan, good))
+    assert d.reason == 'bad_extras' and not d.effort.any()
+    # NaN extras for no waiting state: counted only, not an answer
+    assert core.on_extras(102 * SEC, np.full(286, np.inf)).effort is None
+    # the extras of a state were lost (newer ones came): it is answered safely, not left waiting
+    core.on_odom(103 * SEC, odom)
+    core.on_extras(104 * SEC, good)
+    d = core.on_joint_state(103 * SEC, names, pos, vel, eff)
+    assert d.reason == 'missing_extras' and not d.effort.any()
+    # they were lost while the state waited: answered when the newer ones arrive
+    core.on_odom(105 * SEC, odom)
+    assert core.on_joint_state(105 * SEC, names, pos, vel, eff).effort is None
+    d = core.on_extras(106 * SEC, good)
+    assert d.reason == 'missing_extras' and not d.effort.any()
+    # a spec mismatch answers at once, without waiting for extras that may never come
+    core.blocked = 'test'
+    d = core.on_joint_state(107 * SEC, names, pos, vel, eff)
+    assert d.reason == 'spec_mismatch' and not d.effort.any()
+
+
+def test_simulator_only_elements_need_allow_extras_and_a_simulator_that_publishes_them():
+    m = make_actor('Humanoid-v5').manifest
+    assert 'not observable' in checkpoint_problems(m)[0] and '286 in all' in checkpoint_problems(m)[0]
+    assert checkpoint_problems(m, allow_extras=True) == []
+    sim = {**S.env_spec('Humanoid-v5'), 'observation_extras': True}
+    assert bridge_spec_problems(sim, m) == (None, [])
+    assert 'does not publish' in bridge_spec_problems({**sim, 'observation_extras': False}, m)[1][0]
+    ros_obs = S.env_spec('Humanoid-v5', {'include_cfrc_ext_in_observation': False})
+    assert '!=' in bridge_spec_problems({**ros_obs, 'observation_extras': True}, m)[1][0]
+
+
 def test_stamp_gate():
     g = StampGate()
     assert g.classify(5) == 'new'

@@ -429,6 +429,37 @@ def test_floating_base_odom_rebuilds_observation(start):
         np.testing.assert_allclose(obs, t['next_obs'], rtol=1e-9, atol=1e-12)
 
 
+def test_observation_extras_complete_the_full_humanoid_observation(start, ros):
+    """Humanoid-v5's default observation: 286 values (com inertia/velocity, contact forces) on no
+    joint_states/odom field, published on observation_extras with each state's stamp."""
+    proc, probe = start('/hum', env='Humanoid-v5', seed=2)
+    assert probe.spec['observation_extras'] is True
+    builder = S.ObservationBuilder(probe.spec['observation_spec'])
+    assert not builder.ros_observable and len(builder.extra_index) == 286
+    gear = np.array(probe.spec['action_spec']['gear'])
+    rng = np.random.default_rng(1)
+    probe.run_lockstep([rng.uniform(-0.4, 0.4, 17) * gear for _ in range(12)], zero=np.zeros(17))
+    probe.spin_until(lambda: len(probe.transitions) >= 12, 5, 'transitions')
+    probe.wait_stamps([t['stamp_ns'] for t in probe.transitions], odom=True)
+    probe.spin_until(lambda: all(t['stamp_ns'] in probe.extras for t in probe.transitions), 5, 'extras')
+    odoms = {od.header.stamp.sec * 10**9 + od.header.stamp.nanosec: od for od in probe.odoms}
+    states = _by_stamp(probe.states)
+    for t in probe.transitions[:12]:
+        stamp = t['stamp_ns']
+        assert probe.extras[stamp].tobytes() == t['next_obs'][builder.extra_index].tobytes()
+        obs = builder.build(*joint_arrays(states[stamp]), odom=odom_dict(odoms[stamp]), extra=probe.extras[stamp])
+        np.testing.assert_allclose(obs, t['next_obs'], rtol=1e-9, atol=1e-12)
+    node, _ = ros
+    assert node.count_publishers('/hum/observation_extras') == 1
+    # off on request (and never for an observation joint_states/odom carry in full)
+    _, off = start('/hum_off', env='Humanoid-v5', seed=2, publish_extras=False)
+    _, plain = start('/ant_plain', env='Ant-v5', env_kwargs={'include_cfrc_ext_in_observation': False})
+    probe.spin_until(lambda: off.spec and plain.spec, 5, 'env_spec')
+    assert off.spec['observation_extras'] is False and plain.spec['observation_extras'] is False
+    assert node.count_publishers('/hum_off/observation_extras') == 0
+    assert node.count_publishers('/ant_plain/observation_extras') == 0
+
+
 @pytest.mark.parametrize('args,message', [
     (['-p', 'model:=/no/such/robot.xml'], 'does not exist'),
     (['-p', 'model:=BAD'], 'does not parse'),
