@@ -55,13 +55,19 @@ class ReplayBuffer:
         import ast
         with np.load(path, allow_pickle=False) as z:
             pos, size, capacity = (int(x) for x in z['meta'])
-            if capacity != self.capacity:
-                raise ValueError('%s: replay capacity %d differs from configured %d' % (path, capacity, self.capacity))
+            if capacity > self.capacity:
+                raise ValueError('%s: replay capacity %d is above the configured %d (loading it would drop '
+                                 'transitions)' % (path, capacity, self.capacity))
+            # a smaller saved buffer (a run resumed with more total_steps, which caps the capacity) is
+            # unrolled oldest first into this one, which goes on filling after it
+            grow = capacity < self.capacity
             for k in self.FIELDS:
                 arr = z[k]
                 if arr.shape[1:] != getattr(self, k).shape[1:]:
                     raise ValueError('%s: replay field %s has shape %s, expected (*, %s)' % (
                         path, k, arr.shape, getattr(self, k).shape[1:]))
+                if grow and size == capacity:
+                    arr = np.concatenate([arr[pos:], arr[:pos]])
                 getattr(self, k)[:len(arr)] = arr
-            self.pos, self.size = pos, size
+            self.pos, self.size = (size, size) if grow else (pos, size)
             self.rng.bit_generator.state = ast.literal_eval(bytes(z['rng']).decode())

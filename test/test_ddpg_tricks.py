@@ -138,3 +138,27 @@ def test_replay_buffer_wraps_and_samples_vectorised():
     s = b.sample(64)
     assert s['obs'].shape == (64, 2) and s['obs'].dtype == torch.float32
     assert torch.equal(s['next_obs'][:, 0], s['obs'][:, 0] + 1)
+
+
+def test_replay_buffer_resumes_into_a_larger_capacity_oldest_first(tmp_path):
+    """A run resumed with more total_steps gets a larger buffer (capacity = min(buffer_size, total_steps))."""
+    small = ReplayBuffer(5, 2, 1, seed=0)
+    for i in range(7):  # wrapped: holds 2..6, next write at 2
+        small.add(np.full(2, i), np.full(1, i), i, np.full(2, i + 1), 0)
+    small.save(tmp_path / 'full.npz')
+    big = ReplayBuffer(8, 2, 1, seed=0)
+    big.load(tmp_path / 'full.npz')
+    assert (len(big), big.pos) == (5, 5) and big.rew[:5].tolist() == [2, 3, 4, 5, 6]
+    big.add(np.full(2, 7), np.full(1, 7), 7, np.full(2, 8), 0)       # goes on after the newest
+    assert big.rew[:6].tolist() == [2, 3, 4, 5, 6, 7]
+    s = big.sample(64)
+    assert torch.equal(s['next_obs'][:, 0], s['obs'][:, 0] + 1) and set(s['rew'].tolist()) <= {2, 3, 4, 5, 6, 7}
+    part = ReplayBuffer(5, 2, 1, seed=0)
+    for i in range(3):  # not full: copied as is
+        part.add(np.full(2, i), np.full(1, i), i, np.full(2, i + 1), 0)
+    part.save(tmp_path / 'part.npz')
+    big = ReplayBuffer(8, 2, 1, seed=0)
+    big.load(tmp_path / 'part.npz')
+    assert (len(big), big.pos) == (3, 3) and big.rew[:3].tolist() == [0, 1, 2]
+    with pytest.raises(ValueError, match='would drop'):
+        ReplayBuffer(4, 2, 1).load(tmp_path / 'full.npz')
