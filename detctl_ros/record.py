@@ -87,7 +87,7 @@ def run(args):
         sub = node.create_subscription(message_class(type_name), topic, on_message,
                                        _subscription_qos(infos, args.depth), raw=True)
         if took is not None:
-            acks[topic].subscriptions[topic] = sub
+            acks[topic].watch(topic, sub)
 
     try:
         pending = {}

@@ -174,6 +174,10 @@ class Acknowledger:
         self.sent = dict(self.next)
         self.every = every
 
+    def watch(self, source, subscription):
+        """Beat `source` only once `subscription` (its transitions reader) has matched a publisher."""
+        self.subscriptions[source] = subscription
+
     def took(self, source, index: int):
         self.next[source] = index + 1
         # a bridge restart numbers from 0 again: tell it at once rather than after `every` more
