@@ -2,7 +2,12 @@
 # Humanoid TD3: does the ROS-observable observation (qpos/qvel/actuator forces only, the profile's env_kwargs)
 # explain the slow learning? The same run (seed 0, same settings) on Gymnasium's full observation (com
 # inertia, com velocity, contact forces), 300k steps, then the two runs' evaluations side by side at equal
-# steps. Resumable: rerun to continue. The ROS-observable run is results/train.sh td3 Humanoid-v5 0.
+# steps. Resumable: rerun to continue. The ROS-observable run is runs/results/Humanoid-v5/td3-s0, made with the
+# Humanoid profile as it was before the full observation became servable (observation_extras); to make it
+# again: results/train.sh td3 Humanoid-v5 0 --set 'env_kwargs={include_cinert_in_observation: false,
+#   include_cvel_in_observation: false, include_cfrc_ext_in_observation: false}'
+# The full-observation run was then continued to 2M steps as the Humanoid row of RESULTS.md:
+#   RUN_NAME=td3-fullobs-s0 results/train.sh td3 Humanoid-v5 0 --set total_steps=2000000
 # Usage: nohup results/humanoid_obs.sh >> runs/results/humanoid_td3_fullobs_s0.log 2>&1 &
 #        results/humanoid_obs.sh --compare      (only copy the evaluation logs and print the comparison)
 set -euo pipefail
