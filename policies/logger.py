@@ -21,6 +21,24 @@ class CsvLog:
             with open(path, newline='') as f:
                 self._fields = next(csv.reader(f), None)
 
+    def drop_after(self, step):
+        """Drop the rows of steps after `step` (atomically): a run resumed from its checkpoint at `step` redoes
+        them, so the interrupted process's rows past it would appear twice."""
+        if self._fields is None or 'step' not in self._fields:
+            return 0
+        with open(self.path, newline='') as f:
+            rows = list(csv.DictReader(f))
+        keep = [r for r in rows if not r['step'] or float(r['step']) <= step]
+        if len(keep) == len(rows):
+            return 0
+        tmp = self.path + '.tmp'
+        with open(tmp, 'w', newline='') as f:
+            w = csv.DictWriter(f, fieldnames=self._fields, extrasaction='ignore')
+            w.writeheader()
+            w.writerows(keep)
+        os.replace(tmp, self.path)
+        return len(rows) - len(keep)
+
     def write(self, row):
         if self._file is None:
             fresh = self._fields is None
@@ -53,6 +71,9 @@ class RunLogger:
         self.episodes = CsvLog(os.path.join(run_dir, 'episodes.csv'))
         self.losses = CsvLog(os.path.join(run_dir, 'losses.csv'))
         self.evals = CsvLog(os.path.join(run_dir, 'evals.csv'))
+        if start_step:
+            for log in (self.episodes, self.losses, self.evals):
+                log.drop_after(start_step)
         self.tb = None
         if tensorboard:
             try:

@@ -36,3 +36,16 @@ def test_resume_continues_as_if_never_stopped(tmp_path):
     for k in ta:
         assert torch.equal(ta[k], tb[k]), k
     assert ma['eval']['mean'] == mb['eval']['mean']
+
+
+def test_resumed_run_drops_the_interrupted_rows_past_its_checkpoint(tmp_path):
+    """Rows an interrupted process wrote after its last checkpoint are redone by the resumed run: kept once."""
+    from policies.logger import CsvLog, RunLogger, read_csv
+    log = CsvLog(str(tmp_path / 'evals.csv'))
+    for step in (5000, 10000, 15000, 20000):
+        log.write({'step': step, 'mean': step / 1000})
+    log.close()
+    RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=12345).close()
+    assert [r['step'] for r in read_csv(str(tmp_path / 'evals.csv'))] == ['5000', '10000']
+    RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=0).close()  # fresh: as is
+    assert len(read_csv(str(tmp_path / 'evals.csv'))) == 2
