@@ -4,6 +4,7 @@ Nothing here imports rclpy or message types; the node converts messages to numpy
 `PolicyCore`, so every safety rule is unit-testable without DDS. The observation itself is rebuilt by
 sim_bridge.spec.ObservationBuilder, the same code that describes the env in the checkpoint manifest.
 """
+import collections
 import math
 
 import numpy as np
@@ -296,6 +297,47 @@ class Decision:
         self.republished = republished  # the stamp was answered already (see PolicyCore.resend)
 
 
+class Bad:
+    """A companion message that arrived malformed: its state gets the safe fallback (already counted)."""
+    __slots__ = ('reason', 'detail')
+
+    def __init__(self, reason, detail):
+        self.reason, self.detail = reason, detail
+
+
+class StampedInputs:
+    """The last few messages of one companion topic (odometry, observation_extras) by stamp, so a state pairs
+    with its own even when the topics interleave (a newer one may land while a state still waits)."""
+
+    def __init__(self, keep=8):
+        self.by_stamp = collections.OrderedDict()
+        self.newest = None
+        self.keep = keep
+
+    def put(self, stamp_ns, value):
+        self.by_stamp[stamp_ns] = value
+        self.by_stamp.move_to_end(stamp_ns)
+        while len(self.by_stamp) > self.keep:
+            self.by_stamp.popitem(last=False)
+        self.newest = stamp_ns if self.newest is None else max(self.newest, stamp_ns)
+
+    def get(self, stamp_ns, skew_ns=0):
+        """The message of this stamp, else (skew_ns > 0) the nearest within skew_ns, else None."""
+        v = self.by_stamp.get(stamp_ns)
+        if v is not None or not skew_ns:
+            return v
+        near = [(abs(t - stamp_ns), t) for t in self.by_stamp if abs(t - stamp_ns) <= skew_ns]
+        return self.by_stamp[min(near)[1]] if near else None
+
+    def lost(self, stamp_ns):
+        """This stamp's message can no longer come: the topic (in order) has delivered a newer one."""
+        return self.newest is not None and self.newest > stamp_ns and stamp_ns not in self.by_stamp
+
+    def clear(self):
+        self.by_stamp.clear()
+        self.newest = None
+
+
 class PolicyCore:
     """Per-message serving logic: stamp gate, validation, observation, actor, effort, safe fallbacks.
 
@@ -315,8 +357,8 @@ class PolicyCore:
         self.gate = StampGate()
         self.sent = None          # (stamp_ns, effort) of the newest answered stamp: what a resend repeats
         self.last_effort = None
-        self.odom = None          # (stamp_ns, dict) latest good odometry
-        self.extras = None        # (stamp_ns, values) latest good observation_extras
+        self.odom = StampedInputs()    # recent odometry dicts (or Bad) by stamp
+        self.extras = StampedInputs()  # recent observation_extras arrays (or Bad) by stamp
         self.pending = None       # joint_states waiting for odometry / extras of the same stamp
         self.answered = 0
         self.republished = 0      # same-stamp states not answered twice (the lockstep handshake)
@@ -342,53 +384,61 @@ class PolicyCore:
         joint state; returns its Decision or None."""
         vals = np.concatenate([odom['position'], odom['orientation'], odom['linear'], odom['angular']])
         if not np.isfinite(vals).all() or not np.any(odom['orientation']):
-            return self._bad_companion(stamp_ns, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
-        self.odom = (stamp_ns, odom)
+            return self._bad_companion(self.odom, stamp_ns, 'bad_odom', 'odometry has NaN/Inf or a zero quaternion')
+        self.odom.put(stamp_ns, odom)
         return self._complete_pending()
 
     def on_extras(self, stamp_ns, values):
         """observation_extras in (the simulator-only observation elements, in order). May complete a pending
-        joint state; returns its Decision or None."""
+        joint state; returns its Decision or None. Kept whatever the served actor needs (a hot reload to one
+        that needs them may come between a state's extras and the state); the length is checked on use."""
         values = np.asarray(values, dtype=np.float64)
-        n = len(self.served.obs.extra_index)
-        if len(values) != n:
-            return self._bad_companion(stamp_ns, 'bad_extras', 'observation_extras has %d values, the actor '
-                                       'needs %d' % (len(values), n))
         if not np.isfinite(values).all():
-            return self._bad_companion(stamp_ns, 'bad_extras', 'observation_extras has NaN/Inf')
-        self.extras = (stamp_ns, values)
+            if not self.served.obs.needs_extras:
+                return None  # not ours to judge: this actor does not read them
+            return self._bad_companion(self.extras, stamp_ns, 'bad_extras', 'observation_extras has NaN/Inf')
+        self.extras.put(stamp_ns, values)
         return self._complete_pending()
 
-    def _bad_companion(self, stamp_ns, reason, detail):
+    def _bad_companion(self, store, stamp_ns, reason, detail):
         p = self.pending
         if p is not None and p[0] == stamp_ns:  # the state waiting for this message is answered safely
             self.pending = None
             return self._answered(stamp_ns, self._fallback(reason, detail))
+        # its state comes next (the bridge publishes companions first): it gets the fallback at once, quietly,
+        # as this message is counted and logged now
+        store.put(stamp_ns, Bad(reason, detail))
         return Decision(None, reason, detail)
 
     def _pair(self, stamp_ns):
         """What a state at stamp_ns gets of the messages it needs besides joint_states:
-        ('ready', kwargs for _answer), ('wait', None) or ('missing', fallback Decision)."""
+        ('ready', kwargs for _answer), ('wait', None), ('bad', fallback Decision already counted) or
+        ('lost', fallback Decision: the message of this stamp can no longer come)."""
         got = {}
-        if self.served.obs.needs_odom:
-            o = self.odom
-            if o is not None and (o[0] == stamp_ns or (
-                    self.odom_skew_ns and abs(o[0] - stamp_ns) <= self.odom_skew_ns)):
-                got['odom'] = o[1]
-            elif o is None or o[0] < stamp_ns or self.odom_skew_ns:
-                return 'wait', None
-            else:
-                return 'missing', self._fallback(
-                    'missing_odom', 'odometry for stamp %d ns never came (odom is at %d ns)' % (stamp_ns, o[0]))
-        if self.served.obs.needs_extras:  # from a simulator, with exactly the state's stamp
-            e = self.extras
-            if e is not None and e[0] == stamp_ns:
-                got['extra'] = e[1]
-            elif e is None or e[0] < stamp_ns:
-                return 'wait', None
-            else:
-                return 'missing', self._fallback('missing_extras', 'observation_extras for stamp %d ns never '
-                                                 'came (they are at %d ns)' % (stamp_ns, e[0]))
+        obs = self.served.obs
+        if obs.needs_odom:
+            o = self.odom.get(stamp_ns, self.odom_skew_ns)
+            if o is None:
+                if self.odom_skew_ns or not self.odom.lost(stamp_ns):
+                    return 'wait', None
+                return 'lost', self._fallback('missing_odom', 'odometry for stamp %d ns never came (odom is at '
+                                              '%d ns)' % (stamp_ns, self.odom.newest))
+            if isinstance(o, Bad):
+                return 'bad', Decision(self._fallback(o.reason, o.detail).effort)
+            got['odom'] = o
+        if obs.needs_extras:  # from a simulator, with exactly the state's stamp
+            e = self.extras.get(stamp_ns)
+            if e is None:
+                if not self.extras.lost(stamp_ns):
+                    return 'wait', None
+                return 'lost', self._fallback('missing_extras', 'observation_extras for stamp %d ns never came '
+                                              '(they are at %d ns)' % (stamp_ns, self.extras.newest))
+            if isinstance(e, Bad):
+                return 'bad', Decision(self._fallback(e.reason, e.detail).effort)
+            if len(e) != len(obs.extra_index):
+                return 'ready', {'bad': self._fallback('bad_extras', 'observation_extras has %d values, the '
+                                                       'actor needs %d' % (len(e), len(obs.extra_index)))}
+            got['extra'] = e
         return 'ready', got
 
     def _complete_pending(self):
@@ -399,9 +449,27 @@ class PolicyCore:
         if status == 'wait':
             return None
         self.pending = None
-        if status == 'missing':
+        if status == 'lost':
+            # a newer companion means the sim moved past this state (its next state is on the way): an answer
+            # now would land on the next state, so none is sent; counted and logged
+            return Decision(None, got.reason, got.detail + '; the state was superseded, not answered')
+        if status == 'bad':
             return self._answered(p[0], got)
         return self._answer(*p, **got)
+
+    def expire_pending(self):
+        """The waiting state's companions never came (watchdog_timeout): answer it safely rather than leave
+        the robot on its last command. -> Decision or None."""
+        p = self.pending
+        if p is None:
+            return None
+        self.pending = None
+        need = [n for n, store, on in (('odometry', self.odom, self.served.obs.needs_odom),
+                                       ('observation_extras', self.extras, self.served.obs.needs_extras))
+                if on and store.get(p[0], self.odom_skew_ns if n == 'odometry' else 0) is None]
+        reason = 'missing_extras' if 'observation_extras' in need else 'missing_odom'
+        return self._answered(p[0], self._fallback(reason, 'no %s for stamp %d ns arrived in time' % (
+            ' or '.join(need) or 'companion', p[0])))
 
     def on_joint_state(self, stamp_ns, names, position, velocity, effort=None, now_ns=None):
         kind = self.gate.classify(stamp_ns)
@@ -417,7 +485,7 @@ class PolicyCore:
         if status == 'wait':
             self.pending = (stamp_ns, names, position, velocity, effort, now_ns)  # answered when they land
             return Decision(None)
-        if status == 'missing':
+        if status in ('lost', 'bad'):
             return self._answered(stamp_ns, got)
         return self._answer(stamp_ns, names, position, velocity, effort, now_ns, **got)
 
@@ -428,7 +496,9 @@ class PolicyCore:
         self.sent = (stamp_ns, d.effort)
         return d
 
-    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None):
+    def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None, bad=None):
+        if bad is not None:
+            return self._answered(stamp_ns, bad)
         if self.blocked:
             return self._answered(stamp_ns, self._fallback('spec_mismatch', self.blocked))
         if self.max_age_ns and now_ns is not None and now_ns - stamp_ns > self.max_age_ns:
@@ -483,7 +553,7 @@ class PolicyCore:
         """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again)."""
         self.gate.reset()
         self.sent = None
-        self.odom = None
-        self.extras = None
+        self.odom.clear()
+        self.extras.clear()
         self.pending = None
         self.last_effort = None

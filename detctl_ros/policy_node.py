@@ -146,6 +146,7 @@ class PolicyNode(LifecycleNode):
         self.sub_extras = self.create_subscription(Float64MultiArray, 'observation_extras', self.on_extras,
                                                    STATE_QOS)
         self.extras_seen = 0        # observation_extras messages taken (a sim that never sends them: logged)
+        self.pending_since = None   # monotonic time since when states wait for odom / extras, none answered
         self.sim_command_joints = None  # the order a sim_bridge announced on env_spec (adopted if ours is unset)
         self.sim_spec = None
         if self.get_parameter('env_spec_topic').value:
@@ -246,11 +247,19 @@ class PolicyNode(LifecycleNode):
         if d.republished:
             self._resend_if_lost(core)
             return
+        self._track_pending(core)
         if d.effort is None and d.reason is None and core.served.obs.needs_extras and not self.extras_seen:
             self.get_logger().warning('waiting for %s: none received yet (a sim_bridge of the same env publishes '
                                       'them unless publish_extras:=false)' % self.sub_extras.topic_name,
                                       throttle_duration_sec=5.0)
         self._act(d, t0)
+
+    def _track_pending(self, core):
+        # the time the current run of unanswered, waiting states began (a newer waiting state keeps it)
+        if core.pending is None:
+            self.pending_since = None
+        elif self.pending_since is None:
+            self.pending_since = time.monotonic()
 
     def _command_subscribed(self):
         # asked per state only until a subscriber is there (an rmw call, kept off the steady-state path)
@@ -286,21 +295,24 @@ class PolicyNode(LifecycleNode):
                 'linear': np.array([v.x, v.y, v.z]), 'angular': np.array([w.x, w.y, w.z])}
         st = msg.header.stamp
         d = core.on_odom(st.sec * 1_000_000_000 + st.nanosec, odom)
+        self._track_pending(core)
         if d is not None:
             self._act(d, t0)
 
     def on_extras(self, msg):
         core = self.core
-        if not self.active or core is None or not core.served.obs.needs_extras:
+        if not self.active or core is None:
             return
         t0 = time.perf_counter()
         try:
             values, stamp_ns = unpack_extras(msg)
         except TransitionError as e:
-            self._reject('bad_extras', str(e), 'no')
+            if core.served.obs.needs_extras:
+                self._reject('bad_extras', str(e), 'no')
             return
         self.extras_seen += 1
         d = core.on_extras(stamp_ns, values)
+        self._track_pending(core)
         if d is not None:
             self._act(d, t0)
 
@@ -334,6 +346,13 @@ class PolicyNode(LifecycleNode):
 
     def on_watchdog(self):
         self._swap_if_ready()  # same thread as the state callback: still between two commands
+        core = self.core
+        if (self.active and core is not None and core.pending is not None and self.pending_since is not None
+                and self.watchdog.timeout > 0 and time.monotonic() - self.pending_since > self.watchdog.timeout):
+            # states keep waiting for odometry / extras that never come (a robot without them): the newest
+            # gets the safe fallback rather than leaving the controller on its last command
+            self._act(core.expire_pending(), time.perf_counter())
+            self._track_pending(core)
         if self.active and self.watchdog.check(time.monotonic()):
             if (self.sim_spec or {}).get('mode') == 'lockstep':
                 return  # a lockstep sim only steps on answers; a zero now would be taken as one (paused sim)

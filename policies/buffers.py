@@ -55,19 +55,22 @@ class ReplayBuffer:
         import ast
         with np.load(path, allow_pickle=False) as z:
             pos, size, capacity = (int(x) for x in z['meta'])
-            if capacity > self.capacity:
-                raise ValueError('%s: replay capacity %d is above the configured %d (loading it would drop '
-                                 'transitions)' % (path, capacity, self.capacity))
-            # a smaller saved buffer (a run resumed with more total_steps, which caps the capacity) is
-            # unrolled oldest first into this one, which goes on filling after it
-            grow = capacity < self.capacity
+            if size > self.capacity:
+                raise ValueError('%s: replay holds %d transitions, above the configured capacity %d (loading it '
+                                 'would drop some)' % (path, size, self.capacity))
+            # another capacity (a run resumed with more total_steps, which caps it): the saved transitions are
+            # laid out oldest first and this buffer goes on filling after them
+            resize = capacity != self.capacity
             for k in self.FIELDS:
                 arr = z[k]
-                if arr.shape[1:] != getattr(self, k).shape[1:]:
+                dst = getattr(self, k)
+                if arr.shape[1:] != dst.shape[1:]:
                     raise ValueError('%s: replay field %s has shape %s, expected (*, %s)' % (
-                        path, k, arr.shape, getattr(self, k).shape[1:]))
-                if grow and size == capacity:
-                    arr = np.concatenate([arr[pos:], arr[:pos]])
-                getattr(self, k)[:len(arr)] = arr
-            self.pos, self.size = (size, size) if grow else (pos, size)
+                        path, k, arr.shape, dst.shape[1:]))
+                if resize and size == capacity:  # a wrapped ring: its oldest entry is at pos
+                    dst[:size - pos] = arr[pos:]
+                    dst[size - pos:size] = arr[:pos]
+                else:
+                    dst[:len(arr)] = arr
+            self.pos, self.size = ((size % self.capacity), size) if resize else (pos, size)
             self.rng.bit_generator.state = ast.literal_eval(bytes(z['rng']).decode())

@@ -24,6 +24,8 @@ class CsvLog:
     def drop_after(self, step):
         """Drop the rows of steps after `step` (atomically): a run resumed from its checkpoint at `step` redoes
         them, so the interrupted process's rows past it would appear twice."""
+        if self._file is not None:  # our own append handle would go on writing into the replaced file
+            raise RuntimeError('drop_after must come before the first write')
         if self._fields is None or 'step' not in self._fields:
             return 0
         with open(self.path, newline='') as f:

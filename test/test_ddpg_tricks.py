@@ -162,3 +162,9 @@ def test_replay_buffer_resumes_into_a_larger_capacity_oldest_first(tmp_path):
     assert (len(big), big.pos) == (3, 3) and big.rew[:3].tolist() == [0, 1, 2]
     with pytest.raises(ValueError, match='would drop'):
         ReplayBuffer(4, 2, 1).load(tmp_path / 'full.npz')
+    small = ReplayBuffer(4, 2, 1, seed=0)  # a larger saved buffer whose transitions fit
+    small.load(tmp_path / 'part.npz')
+    assert (len(small), small.pos) == (3, 3) and small.rew[:3].tolist() == [0, 1, 2]
+    exact = ReplayBuffer(5, 2, 1, seed=0)  # the buffer that exactly fits them: (5 % 5) = next write at 0
+    exact.load(tmp_path / 'full.npz')
+    assert (len(exact), exact.pos) == (5, 2)  # same capacity: the ring as it was

@@ -15,6 +15,7 @@ import subprocess
 import pytest
 import torch
 from rclpy.qos import QoSProfile, ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
@@ -37,12 +38,20 @@ class EpisodeProbe(Probe):
     def __init__(self, transitions=False):
         super().__init__()
         self.episodes, self.transitions = [], []
+        self.bridge_diag = {}  # the newest /diagnostics status of /sim_bridge
         self.want_transitions = transitions
         self.node.create_subscription(String, 'episodes', lambda m: self.episodes.append(json.loads(m.data)), 100)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_bridge_diag, 10)
         if transitions:
             self.node.create_subscription(Float64MultiArray, 'transitions',
                                           lambda m: self.transitions.append(unpack_transition(m)),
                                           QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE))
+
+
+    def _on_bridge_diag(self, msg):
+        for st in msg.status:
+            if st.name == '/sim_bridge':
+                self.bridge_diag = {kv.key: kv.value for kv in st.values}
 
 
 def run_lockstep(ckpt, env_id, seed, logs, env_kwargs=None, node_params=None, bridge_params=None, probe=None):
@@ -92,6 +101,11 @@ def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_pat
         else:
             assert abs(ep['return'] - want_ret) <= 1e-9 * max(1.0, abs(want_ret)), (ep['return'], want_ret)
         assert 'rejected state' not in policy.text()
+        # states answered on their first copy: a pairing stall (a state served only once a republish brings
+        # its odom / extras again) would make the bridge republish about once per step
+        probe.bridge_diag.clear()
+        assert probe.spin_until(lambda: probe.bridge_diag, 5), 'no /diagnostics from the bridge'
+        assert int(probe.bridge_diag['republished']) <= max(3, want_len // 10), (probe.bridge_diag, want_len)
         if bridge_joints:
             assert "commanding in the simulator's announced order %s" % bridge_joints in policy.text()
     finally:

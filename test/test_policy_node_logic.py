@@ -183,10 +183,18 @@ def test_floating_base_pairs_odom_by_stamp_and_matches_env():
     assert core.on_joint_state(100 * SEC, names, pos, vel).effort is None
     d = core.on_odom(100 * SEC, bad)
     assert d.reason == 'bad_odom' and not d.effort.any()
-    assert core.on_odom(101 * SEC, dict(odom, linear=np.array([np.nan, 0, 0]))).effort is None  # counted only
-    core.on_odom(102 * SEC, odom)
-    d = core.on_joint_state(101 * SEC, names, pos, vel)  # its odometry is gone for good
+    d = core.on_odom(101 * SEC, dict(odom, linear=np.array([np.nan, 0, 0])))  # before its state: counted now
+    assert d.reason == 'bad_odom' and d.effort is None
+    d = core.on_joint_state(101 * SEC, names, pos, vel)  # ... which then gets the safe effort at once, quietly
+    assert d.reason is None and not d.effort.any() and d.obs is None
+    core.on_odom(103 * SEC, odom)
+    d = core.on_joint_state(102 * SEC, names, pos, vel)  # its odometry is gone for good
     assert d.reason == 'missing_odom' and not d.effort.any()
+    # odometry of the waiting state came, then a newer one before the state could be served: still paired
+    core.on_odom(104 * SEC, odom)
+    core.on_odom(105 * SEC, dict(odom, position=np.array([9.0, 9.0, 9.0])))
+    d = core.on_joint_state(104 * SEC, names, pos, vel)
+    assert d.reason is None and d.obs[:1] == pytest.approx([odom['position'][2]])  # z of stamp 104's odom
 
 
 def test_simulator_only_elements_pair_with_odom_by_stamp_in_any_order_and_match_env():
@@ -234,15 +242,45 @@ def test_simulator_only_elements_pair_with_odom_by_stamp_in_any_order_and_match_
     core.on_extras(104 * SEC, good)
     d = core.on_joint_state(103 * SEC, names, pos, vel, eff)
     assert d.reason == 'missing_extras' and not d.effort.any()
-    # they were lost while the state waited: answered when the newer ones arrive
+    # they were lost while the state waited: newer ones mean the sim moved on, so no answer (it would land on
+    # the next state), counted
     core.on_odom(105 * SEC, odom)
     assert core.on_joint_state(105 * SEC, names, pos, vel, eff).effort is None
     d = core.on_extras(106 * SEC, good)
-    assert d.reason == 'missing_extras' and not d.effort.any()
+    assert d.reason == 'missing_extras' and d.effort is None and 'superseded' in d.detail
+    # malformed extras before their state (the bridge's order): counted on arrival, the state answered at once
+    core.on_odom(107 * SEC, odom)
+    d = core.on_extras(107 * SEC, np.full(286, np.nan))
+    assert d.reason == 'bad_extras' and d.effort is None
+    d = core.on_joint_state(107 * SEC, names, pos, vel, eff)
+    assert d.reason is None and not d.effort.any() and d.obs is None
+    # a state whose companions never come is answered safely on expiry (the node's watchdog_timeout)
+    assert core.on_joint_state(108 * SEC, names, pos, vel, eff).effort is None
+    d = core.expire_pending()
+    assert d.reason == 'missing_extras' and not d.effort.any() and core.pending is None
+    assert core.expire_pending() is None
     # a spec mismatch answers at once, without waiting for extras that may never come
     core.blocked = 'test'
-    d = core.on_joint_state(107 * SEC, names, pos, vel, eff)
+    d = core.on_joint_state(109 * SEC, names, pos, vel, eff)
     assert d.reason == 'spec_mismatch' and not d.effort.any()
+
+
+def test_extras_that_came_before_a_hot_reload_to_an_actor_needing_them_are_used():
+    ros_kwargs = dict(include_cinert_in_observation=False, include_cvel_in_observation=False,
+                      include_cfrc_ext_in_observation=False)
+    core = PolicyCore(Served(make_actor('Humanoid-v5', ros_kwargs), 'ros-obs'))
+    full = make_actor('Humanoid-v5', seed=1)
+    env = gym.make('Humanoid-v5')
+    obs, _ = env.reset(seed=4)
+    m = env.unwrapped.model
+    names, pos, vel, odom = ros_view(env)
+    eff = env.unwrapped.data.qfrc_actuator[[m.jnt_dofadr[j] for j in S.one_dof_joints(m)]]
+    extras = obs[S.ObservationBuilder(full.manifest['observation_spec']).extra_index]
+    assert core.on_extras(SEC, extras) is None and core.on_odom(SEC, odom) is None
+    core.swap(Served(full, 'full'))  # between the state's companions and the state
+    d = core.on_joint_state(SEC, names, pos, vel, eff)
+    assert d.reason is None
+    np.testing.assert_allclose(d.obs, obs, rtol=1e-12, atol=1e-12)
 
 
 def test_simulator_only_elements_need_allow_extras_and_a_simulator_that_publishes_them():

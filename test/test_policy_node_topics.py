@@ -359,3 +359,41 @@ def test_no_answer_while_nobody_subscribes_and_the_stamp_is_answered_once_someon
     finally:
         probe.close()
         proc.stop()
+
+
+def test_an_actor_needing_observation_extras_on_a_robot_without_them_gets_zero_not_silence(tmp_path_factory,
+                                                                                           tmp_path):
+    """Humanoid's full observation needs observation_extras (a simulator's topic): on a robot that sends
+    only joint_states + odom the node answers zero effort every watchdog_timeout (never leaves the controller
+    on its last command), says why; with observation_extras:=false it refuses the actor at start."""
+    from nav_msgs.msg import Odometry
+    from sim_bridge import spec as S
+    hum = ckpt_for(tmp_path_factory, 'Humanoid-v5')
+    refused = Proc('policy_node', {'checkpoint': hum, 'observation_extras': False}, str(tmp_path), name='refused')
+    assert refused.p.wait(60) == 2 and 'not observable on joint_states/odom' in refused.text(), refused.text()
+    proc = Proc('policy_node', {'checkpoint': hum, 'watchdog_timeout': 0.5, 'diagnostics_period': 0.25},
+                str(tmp_path))
+    probe = Probe()
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+        m = gym.make('Humanoid-v5').unwrapped.model
+        names = [S.joint_name(m, j) for j in S.one_dof_joints(m)]
+        odom = Odometry()
+        odom.pose.pose.orientation.w = 1.0
+        t_end = time.monotonic() + 1.8
+        k = 1
+        while time.monotonic() < t_end:
+            odom.header.stamp.sec, odom.header.stamp.nanosec = divmod(k * 20_000_000, SEC)
+            probe.odom_pub.publish(odom)
+            probe.send_state(k * 20_000_000, names, np.zeros(len(names)), np.zeros(len(names)), wait=False)
+            probe.spin_for(0.05)
+            k += 1
+        assert probe.spin_until(lambda: int(probe.diag.get('rejected_missing_extras', 0)) >= 2, 5), probe.diag
+        assert 2 <= len(probe.commands) <= 5 and all(not c.any() for _, c in probe.commands), probe.commands
+        log = proc.text()
+        assert 'needs 286 observation elements only a simulator publishes' in log
+        assert 'waiting for /observation_extras: none received yet' in log
+    finally:
+        probe.close()
+        proc.stop()

@@ -45,6 +45,8 @@ def test_resumed_run_drops_the_interrupted_rows_past_its_checkpoint(tmp_path):
     for step in (5000, 10000, 15000, 20000):
         log.write({'step': step, 'mean': step / 1000})
     log.close()
+    RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=15000).close()
+    assert [r['step'] for r in read_csv(str(tmp_path / 'evals.csv'))] == ['5000', '10000', '15000']
     RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=12345).close()
     assert [r['step'] for r in read_csv(str(tmp_path / 'evals.csv'))] == ['5000', '10000']
     RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=0).close()  # fresh: as is
