@@ -184,13 +184,13 @@ def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
 
 # ---- checkpoints ----
 
-def save(path, net, opt, spec, cfg, prep, env, step, games, eval_result=None):
+def save(path, net, opt, spec, cfg, prep, env, step, games, eval_result=None, wall_s=None):
     opt_tensors, opt_meta = optimizer_state(opt, 'opt')
     from safetensors.torch import save_file
     state = {**opt_tensors, 'torch_rng': torch.get_rng_state()}
     extra = {
         'train_state.safetensors': lambda p: save_file({k: v.contiguous().clone() for k, v in state.items()}, p),
-        'train_state.json': json.dumps({'step': step, 'games': games, 'optim': opt_meta}).encode(),
+        'train_state.json': json.dumps({'step': step, 'games': games, 'optim': opt_meta, 'wall_s': wall_s}).encode(),
     }
     if isinstance(env.action_space, gym.spaces.Box):
         from policies.envs import env_spec_for
@@ -241,7 +241,7 @@ def train(cfg):
     shared = build_network(spec)
     shared.spec = spec
     opt = shared_optimizer(shared.parameters(), cfg)
-    step, games = 0, 0
+    step, games, wall0 = 0, 0, 0.0
     if cfg.get('resume'):
         tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
         ckpt.load_module_from(tensors, 'actor_critic', shared, cfg['resume'])
@@ -250,7 +250,7 @@ def train(cfg):
         st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
         load_optimizer_state(opt, 'opt', st, state['optim'])
         opt = _reshare(opt)
-        step, games = state['step'], state['games']
+        step, games, wall0 = state['step'], state['games'], state.get('wall_s') or 0.0
         print('[a3c] resumed %s at step %d' % (cfg['resume'], step))
     shared.share_memory()
 
@@ -265,7 +265,7 @@ def train(cfg):
         p.start()
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=step)
+                       progress=cfg.get('progress', True), start_step=step, start_wall=wall0)
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
     t_start, step0 = time.time(), step
     next_eval = step + cfg['eval_every'] if cfg['eval_every'] else None
@@ -295,7 +295,7 @@ def train(cfg):
                     stop.set()
             if step >= next_ckpt:
                 next_ckpt += cfg['checkpoint_every']
-                save(latest, shared, opt, spec, cfg, prep, env, step, games, last_eval)
+                save(latest, shared, opt, spec, cfg, prep, env, step, games, last_eval, wall_s=logger.wall())
     finally:
         stop.set()
         deadline = time.time() + 30
@@ -320,7 +320,8 @@ def train(cfg):
     else:
         final_eval, rets, _ = _evaluate(shared, cfg, eval_env, step)
         logger.evaluation(step, final_eval['mean'], final_eval['std'], rets)
-    final = save(os.path.join(run_dir, 'final'), shared, opt, spec, cfg, prep, env, step, games, final_eval)
+    final = save(os.path.join(run_dir, 'final'), shared, opt, spec, cfg, prep, env, step, games, final_eval,
+                 wall_s=logger.wall())
     logger.close()
     print('[detctl] a3c %s: %d steps in %.0f s (%.1f steps/s, %d workers), eval %.1f +- %.1f over %d episodes -> %s'
           % (cfg['env_id'], step - step0, wall, (step - step0) / max(wall, 1e-9), cfg['workers'],

@@ -230,7 +230,8 @@ def _bytes_json(t):
     return json.loads(bytes(t.numpy().tobytes()).decode())
 
 
-def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None, extra_files=None):
+def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None, extra_files=None,
+         wall_s=None):
     """Checkpoint: serving weights + manifest; plus resume state (optimisers, RNGs, counters, replay).
 
     env may be None (online learning: no env RNG to keep); extra_files (name -> bytes | callable(path)) are
@@ -242,7 +243,7 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
         'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state_tensors.items()}, p),
         'train_state.json': json.dumps({'step': step, 'episode': episode, 'optim': opt_meta,
                                         'critic_updates': agent.critic_updates,
-                                        'actor_updates': agent.actor_updates}).encode(),
+                                        'actor_updates': agent.actor_updates, 'wall_s': wall_s}).encode(),
     }
     if buffer is not None:
         extra['replay.npz'] = buffer.save
@@ -330,19 +331,20 @@ def train(cfg, on_step=None):
         cfg['algo'], {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[
             agent.fast_path], cfg.get('fast_path', 'off')), file=sys.stderr)
     buffer = ReplayBuffer(min(cfg['buffer_size'], cfg['total_steps']), obs_dim, act_dim, seed=seed + 1)
-    step, episode = 0, 0
+    step, episode, wall0 = 0, 0, 0.0
     obs, _ = env.reset(seed=seed)
 
     if cfg.get('resume'):
         state, st = restore(cfg['resume'], agent, buffer)
         np_rng.bit_generator.state = _bytes_json(st['numpy_rng'])
-        step, episode = state['step'], state['episode']
+        step, episode, wall0 = state['step'], state['episode'], state.get('wall_s') or 0.0
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
         env.unwrapped.np_random.bit_generator.state = _bytes_json(st['env_rng'])
         obs, _ = env.reset()
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=step, start_updates=agent.critic_updates)
+                       progress=cfg.get('progress', True), start_step=step, start_updates=agent.critic_updates,
+                       start_wall=wall0)
     ep_ret, ep_len = 0.0, 0
     noise_dur = cfg['noise_anneal_steps']
     want_ckpt = False
@@ -393,7 +395,7 @@ def train(cfg, on_step=None):
             pause = 0 < int(cfg.get('pause_at') or 0) <= step
             if want_ckpt or pause:
                 save(latest, agent, cfg, spec, step, episode, np_rng, env,
-                     buffer if cfg['save_replay'] else None, last_eval)
+                     buffer if cfg['save_replay'] else None, last_eval, wall_s=logger.wall())
                 want_ckpt = False
             if pause:
                 logger.close()
@@ -407,7 +409,7 @@ def train(cfg, on_step=None):
     # the last step was just evaluated (total_steps a multiple of eval_every): same actor, same seeds
     final_eval = last_eval if last_eval is not None and last_eval['step'] == step else evaluate_and_keep_best()
     final = save(os.path.join(run_dir, 'final'), agent, cfg, spec, step, episode, np_rng, env,
-                 buffer if cfg['save_replay'] else None, final_eval)
+                 buffer if cfg['save_replay'] else None, final_eval, wall_s=logger.wall())
     wall = time.time() - t_start
     logger.close()
     print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (

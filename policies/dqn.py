@@ -202,14 +202,15 @@ def action_spec(env):
     return {'type': 'discrete', 'n': int(env.action_space.n), 'meanings': meanings, 'low': None, 'joints': None}
 
 
-def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None, timing=None):
+def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None, timing=None, wall_s=None):
     opt_tensors, opt_meta = optimizer_state(agent.opt, 'opt')
     state = {**opt_tensors, 'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state),
              'env_rng': json_tensor(env.unwrapped.np_random.bit_generator.state)}
     from safetensors.torch import save_file
     extra = {
         'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state.items()}, p),
-        'train_state.json': json.dumps({**counters, 'updates': agent.updates, 'optim': opt_meta}).encode(),
+        'train_state.json': json.dumps({**counters, 'updates': agent.updates, 'optim': opt_meta,
+                                        'wall_s': wall_s}).encode(),
     }
     if replay is not None:
         extra['replay.npz'] = replay.save
@@ -263,6 +264,7 @@ def train(cfg):
             capacity, obs_dim, replay.obs.dtype, sum(getattr(replay, k).nbytes for k in replay.FIELDS) / 2 ** 20))
     counters = {'step': 0, 'episode': 0, 'games': 0}
     filled = 0  # transitions written since the replay was created or restored
+    wall0 = 0.0
     obs, _ = env.reset(seed=seed)
 
     if cfg.get('resume'):
@@ -274,6 +276,7 @@ def train(cfg):
         load_optimizer_state(agent.opt, 'opt', st, state['optim'])
         agent.updates = state['updates']
         counters = {k: state[k] for k in counters}
+        wall0 = state.get('wall_s') or 0.0
         torch.set_rng_state(st['torch_rng'])
         np_rng.bit_generator.state = tensor_json(st['numpy_rng'])
         if 'replay.npz' in (manifest.get('files') or {}):
@@ -287,7 +290,8 @@ def train(cfg):
         replay.start_episode(obs)
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=counters['step'], start_updates=agent.updates)
+                       progress=cfg.get('progress', True), start_step=counters['step'], start_updates=agent.updates,
+                       start_wall=wall0)
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
     save_replay = cfg.get('save_replay', False)
     max_games = cfg.get('max_episodes') or 0
@@ -336,7 +340,8 @@ def train(cfg):
         if terminated or truncated:
             counters['episode'] += 1
             if want_ckpt and 'episode' in info:
-                save(latest, agent, cfg, prep, env, counters, np_rng, replay if save_replay else None, last_eval)
+                save(latest, agent, cfg, prep, env, counters, np_rng, replay if save_replay else None, last_eval,
+                     wall_s=logger.wall())
                 want_ckpt = False
             obs, _ = env.reset()
             if kind == 'pixels':
@@ -356,7 +361,7 @@ def train(cfg):
     steps = counters['step'] - step0
     timing = {'train_wall_s': round(train_wall, 3), 'train_steps': steps, 'train_updates': agent.updates - updates0}
     final = save(os.path.join(run_dir, 'final'), agent, cfg, prep, env, counters, np_rng,
-                 replay if save_replay else None, final_eval, timing)
+                 replay if save_replay else None, final_eval, timing, wall_s=logger.wall())
     logger.close()
     human = atari.human_scores(cfg['env_id'])
     score = ('eval %.1f +- %.1f over %d episodes (eps %.3f)' % (

@@ -65,7 +65,11 @@ def read_csv(path):
 
 
 class RunLogger:
-    def __init__(self, run_dir, config, total_steps, tensorboard=True, progress=True, start_step=0, start_updates=0):
+    def __init__(self, run_dir, config, total_steps, tensorboard=True, progress=True, start_step=0, start_updates=0,
+                 start_wall=0.0):
+        """start_*: a resumed run's counts at its checkpoint; start_wall its training seconds so far, so the
+        wall_s column adds up over every process of the run (the time between the checkpoint and an
+        interruption, redone by the resumed run, is not counted twice)."""
         os.makedirs(run_dir, exist_ok=True)
         self.run_dir = run_dir
         with open(os.path.join(run_dir, 'config.yaml'), 'w') as f:
@@ -84,7 +88,7 @@ class RunLogger:
             except ImportError:  # tensorboard is optional at run time
                 self.tb = None
         self.recent = collections.deque(maxlen=20)
-        self.t0 = time.time()
+        self.t0 = time.time() - float(start_wall or 0.0)
         self.start_step = start_step
         # a resumed run starts from its checkpoint's counts: rates are of what this process does
         self._last = (time.time(), start_step, start_updates)
@@ -96,6 +100,10 @@ class RunLogger:
         if self.tty:
             from tqdm import tqdm
             self.bar = tqdm(total=total_steps, initial=start_step, unit='step', dynamic_ncols=True, file=sys.stderr)
+
+    def wall(self):
+        """Training seconds of the run so far, over its resumes (what checkpoints store as wall_s)."""
+        return round(time.time() - self.t0, 2)
 
     def episode(self, step, ret, length, **extra):
         self.recent.append(ret)

@@ -36,6 +36,11 @@ def test_resume_continues_as_if_never_stopped(tmp_path):
     for k in ta:
         assert torch.equal(ta[k], tb[k]), k
     assert ma['eval']['mean'] == mb['eval']['mean']
+    # the resumed process's wall-clock column continues from the checkpoint's training seconds
+    from policies.logger import read_csv
+    wall0 = json.load(open(os.path.join(snap, 'train_state.json')))['wall_s']
+    rows = read_csv(os.path.join(tmp, 'b', 'episodes.csv'))
+    assert wall0 > 0 and float(rows[0]['wall_s']) >= wall0, (wall0, rows[0])
 
 
 def test_resumed_run_drops_the_interrupted_rows_past_its_checkpoint(tmp_path):
