@@ -1,6 +1,5 @@
 """`detctl`: offline train / eval / plot (and more subcommands registered in COMMANDS)."""
 import argparse
-import inspect
 import json
 import os
 import sys
@@ -106,7 +105,7 @@ def cmd_eval(args):
     import numpy as np
     from policies.checkpoint import load_manifest
     from policies.evaluate import evaluate, write_video
-    from policies.registry import algo_module
+    from policies.registry import algo_module, epsilon_greedy
     import torch
     # One thread, like policy_node: torch's batch-1 matmul rounds differently with more threads, and a
     # chaotic env (Ant) then diverges, so eval would depend on the machine's core count.
@@ -118,7 +117,7 @@ def cmd_eval(args):
     elif not 0.0 <= args.epsilon <= 1.0:
         print('detctl eval: error: --epsilon must be in [0, 1], not %g' % args.epsilon, file=sys.stderr)
         return 2
-    elif 'epsilon' not in inspect.signature(module.load_policy).parameters:
+    elif not epsilon_greedy(manifest['algo']):
         print('detctl eval: error: --epsilon is for the DQN family; %s acts deterministically'
               % manifest['algo'], file=sys.stderr)
         return 2

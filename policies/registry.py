@@ -15,6 +15,11 @@ ALGOS = {
 }
 
 
+def epsilon_greedy(algo):
+    """Whether `algo`'s evaluation policy takes an exploration epsilon (the DQN family)."""
+    return ALGOS[algo][1] == 'dqn'
+
+
 def algo_module(algo):
     """The module implementing `algo` (train / load_policy / make_eval_env)."""
     if algo not in ALGOS:

@@ -104,6 +104,10 @@ def test_videopinball_ram_trains_and_evaluates(tmp_path):
     bad = subprocess.run([os.path.join(BIN, 'detctl'), 'eval', os.path.join(run, 'final'), '--epsilon', '1.5'],
                          capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and '--epsilon must be in [0, 1]' in bad.stderr, bad.stderr[-2000:]
+    td3 = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'results', 'actors', 'Hopper-v5')
+    bad = subprocess.run([os.path.join(BIN, 'detctl'), 'eval', td3, '--epsilon', '0.1'],
+                         capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and 'td3 acts deterministically' in bad.stderr, bad.stderr[-2000:]
 
 
 def test_a3c_runs_on_pong_pixels(tmp_path):
