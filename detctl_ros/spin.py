@@ -69,8 +69,8 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
     timeout_ns = int(idle_s * 1e9)
     next_turn = 0.0
     while ctx.ok() and not stop:
-        got = []
         try:
+            got = []
             with contextlib.ExitStack() as held:
                 held.enter_context(ctx.handle)
                 for sub, _, _ in hot:
@@ -85,14 +85,9 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
                         m = sub.handle.take_message(sub.msg_type, sub.raw)
                         if m is not None:
                             got.append((cb, m if with_info else m[:1]))
-        except Exception:  # noqa: BLE001 - the context went down between two waits (signal): normal exit
-            if ctx.ok():
-                raise
-            return
-        for cb, args in got:
-            cb(*args)
-        now = time.monotonic()
-        try:
+            for cb, args in got:
+                cb(*args)
+            now = time.monotonic()
             if not got:  # idle: let the executor run whatever is ready (timers, services, parameters)
                 for _ in range(5):
                     executor.spin_once(timeout_sec=0)
@@ -100,7 +95,7 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
             elif now >= next_turn:  # streaming: one executor turn per busy_s keeps services answering
                 executor.spin_once(timeout_sec=0)
                 next_turn = now + busy_s
-        except Exception:  # noqa: BLE001 - as above: rclpy's own SIGTERM handler shut the context down
-            if ctx.ok():
+        except Exception:  # noqa: BLE001 - the context went down (a signal; rclpy's own SIGTERM handler shuts
+            if ctx.ok():   # it down between two waits): a normal exit. Anything else is a real error.
                 raise
             return

@@ -101,11 +101,16 @@ def test_episode_return_over_topics_equals_detctl_eval(tmp_path_factory, tmp_pat
         else:
             assert abs(ep['return'] - want_ret) <= 1e-9 * max(1.0, abs(want_ret)), (ep['return'], want_ret)
         assert 'rejected state' not in policy.text()
-        # states answered on their first copy: a pairing stall (a state served only once a republish brings
-        # its odom / extras again) would make the bridge republish about once per step
+        # in steady state every state is answered on its first copy: a pairing stall (a state served only
+        # once a republish brings its odom / extras again) would make the bridge republish about once per
+        # step. (At start-up a state may wait for discovery of a topic: not counted.)
         probe.bridge_diag.clear()
         assert probe.spin_until(lambda: probe.bridge_diag, 5), 'no /diagnostics from the bridge'
-        assert int(probe.bridge_diag['republished']) <= max(3, want_len // 10), (probe.bridge_diag, want_len)
+        first = dict(probe.bridge_diag)
+        assert probe.spin_until(lambda: int(probe.bridge_diag['steps']) >= int(first['steps']) + 200, 60), \
+            probe.bridge_diag
+        republished = int(probe.bridge_diag['republished']) - int(first['republished'])
+        assert republished <= 5, (republished, first, probe.bridge_diag)
         if bridge_joints:
             assert "commanding in the simulator's announced order %s" % bridge_joints in policy.text()
     finally:
