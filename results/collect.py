@@ -3,10 +3,12 @@
 
 Each row's numbers come from the actor's own manifest (deterministic evaluation written at training end, or
 re-measured by `results/evaluate_actors.py`); the seed's and public anchors' numbers are quoted for
-comparison. Usage:  .venv/bin/python results/collect.py > results/mujoco_table.md
+comparison. Usage:  .venv/bin/python results/collect.py           (print the table)
+                    .venv/bin/python results/collect.py --write   (replace it in RESULTS.md, after its marker)
 """
 import json
 import os
+import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 SEED = {'Hopper-v5': ('3570.95', 'DDPG, hard sync C=50'), 'HalfCheetah-v5': ('7097.35', 'delayed DDPG + smoothing + wd'),
@@ -29,9 +31,12 @@ def rows():
         yield env, m
 
 
-def main():
-    print('| env | ours (deterministic, mean ± std, episodes) | algo | env steps | seed report | public anchors | target |')
-    print('|---|---|---|---|---|---|---|')
+MARKER = '<!-- collect.py output -->'
+
+
+def table():
+    out = ['| env | ours (deterministic, mean ± std, episodes) | algo | env steps | seed report | public anchors | target |',
+           '|---|---|---|---|---|---|---|']
     for env, m in rows():
         seed, seed_how = SEED[env]
         if m is None:
@@ -40,8 +45,29 @@ def main():
             e = m.get('verified_eval') or m.get('eval') or {}
             ours = '%.1f ± %.1f (%d)' % (e['mean'], e['std'], e['episodes']) if e else 'no evaluation'
             algo, steps = m['algo'], '%d' % m['env_steps']
-        print('| %s | %s | %s | %s | %s (%s) | %s | ≥ %d |' % (env, ours, algo, steps, seed, seed_how, ANCHORS[env],
-                                                          TARGET[env]))
+        out.append('| %s | %s | %s | %s | %s (%s) | %s | ≥ %d |' % (env, ours, algo, steps, seed, seed_how,
+                                                                  ANCHORS[env], TARGET[env]))
+    return out
+
+
+def write(path):
+    """Replace the table right after MARKER in `path` (the lines starting with '|')."""
+    lines = open(path).read().split('\n')
+    at = lines.index(MARKER) + 1
+    end = at
+    while end < len(lines) and lines[end].startswith('|'):
+        end += 1
+    lines[at:end] = table()
+    with open(path + '.tmp', 'w') as f:
+        f.write('\n'.join(lines))
+    os.replace(path + '.tmp', path)
+
+
+def main():
+    if '--write' in sys.argv[1:]:
+        write(os.path.join(os.path.dirname(HERE), 'RESULTS.md'))
+    else:
+        print('\n'.join(table()))
 
 
 if __name__ == '__main__':
