@@ -120,7 +120,8 @@ def unpack_transition(msg) -> dict:
 # ------------------------------------------------------------------------------ observation_extras
 # The observation elements no joint_states/odom field carries (Humanoid's com inertia and velocity, contact
 # forces; `source: extra` in the env spec), published by sim_bridge per state with that state's stamp so a
-# policy serving an actor trained on the full Gymnasium observation can pair them: `extras[n] stamp_ns[1]`.
+# policy serving an actor trained on the full Gymnasium observation can pair them: `extras[n] stamp_ns[1]`
+# (float64 holds a stamp exactly up to 2**53 ns, 104 days of sim time).
 EXTRAS_FIELDS = ('extras', 'stamp_ns')
 
 
