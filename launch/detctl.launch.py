@@ -16,9 +16,12 @@ from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
 
 ARGS = {
     'env': ('Hopper-v5', 'Gymnasium MuJoCo env id for the bridge (and the trainer)'),
+    'env_kwargs': ('{}', 'JSON object of gym.make keyword arguments for the bridge (and the trainer), as the '
+                         "actor was trained: its manifest's env_kwargs"),
     'checkpoint': ('', 'actor checkpoint directory served by policy_node'),
     'mode': ('lockstep', 'bridge stepping mode: lockstep | realtime'),
     'seed': ('0', 'bridge seed (episode i is reseeded from it)'),
@@ -35,10 +38,12 @@ ARGS = {
 
 def generate_launch_description():
     cfg = {k: LaunchConfiguration(k) for k in ARGS}
+    # a JSON object handed over as the string parameter the nodes declare (not read as YAML into a dict)
+    env_kwargs = ParameterValue(cfg['env_kwargs'], value_type=str)
     sim_time = PythonExpression(["'", cfg['use_sim_time'], "' == 'true'"])
     nodes = [
         Node(package='detctl_ros', executable='sim_bridge', name='sim_bridge', namespace=cfg['namespace'],
-             parameters=[{'env': cfg['env'], 'mode': cfg['mode'], 'seed': cfg['seed'],
+             parameters=[{'env': cfg['env'], 'env_kwargs': env_kwargs, 'mode': cfg['mode'], 'seed': cfg['seed'],
                           # with the trainer: no state before it can receive, so it has every transition
                           'wait_for_consumers': PythonExpression(["1 if '", cfg['trainer'], "' == 'true' else 0"])}],
              output='screen'),
@@ -51,7 +56,7 @@ def generate_launch_description():
              output='screen'),
         # named `trainer` as when run alone, so its topics are the ones docs/topics.md gives (trainer/new_policy)
         Node(package='detctl_ros', executable='trainer_node', name='trainer', namespace=cfg['namespace'],
-             parameters=[{'env': cfg['env'], 'algo': cfg['algo'], 'run_dir': cfg['run_dir'],
+             parameters=[{'env': cfg['env'], 'env_kwargs': env_kwargs, 'algo': cfg['algo'], 'run_dir': cfg['run_dir'],
                           'use_sim_time': sim_time}], condition=IfCondition(cfg['trainer']), output='screen'),
     ]
     return LaunchDescription([DeclareLaunchArgument(k, default_value=v, description=d)

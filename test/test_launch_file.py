@@ -45,7 +45,7 @@ def _launch_stubs():
     import types
     mods = {}
     for name in ('launch', 'launch.actions', 'launch.conditions', 'launch.substitutions', 'launch_ros',
-                 'launch_ros.actions'):
+                 'launch_ros.actions', 'launch_ros.parameter_descriptions'):
         mods[name] = types.ModuleType(name)
     mods['launch'].LaunchDescription = type('LaunchDescription', (_Recorded,), {})
     mods['launch.actions'].DeclareLaunchArgument = type('DeclareLaunchArgument', (_Recorded,), {})
@@ -53,6 +53,7 @@ def _launch_stubs():
     mods['launch.substitutions'].LaunchConfiguration = type('LaunchConfiguration', (_Recorded,), {})
     mods['launch.substitutions'].PythonExpression = type('PythonExpression', (_Recorded,), {})
     mods['launch_ros.actions'].Node = type('Node', (_Recorded,), {})
+    mods['launch_ros.parameter_descriptions'].ParameterValue = type('ParameterValue', (_Recorded,), {})
     return mods
 
 
@@ -98,6 +99,10 @@ def launched_nodes(overrides):
         params = {}
         for d in n.kw['parameters']:
             for k, v in d.items():
+                if type(v).__name__ == 'ParameterValue':  # value_type=str: the text itself, not YAML
+                    assert v.kw == {'value_type': str}, v.kw
+                    params[k] = _resolve(v.args[0], args)
+                    continue
                 text = _resolve(v, args)
                 value = yaml.safe_load(text) if text else text  # launch_ros: a substitution's text read as YAML
                 params[k] = text if value is None else value
@@ -108,7 +113,8 @@ def launched_nodes(overrides):
 def test_launch_defaults_start_bridge_and_policy_only():
     nodes = launched_nodes({})
     assert [(exe, name) for exe, name, _, _ in nodes] == [('sim_bridge', 'sim_bridge'), ('policy_node', 'policy_node')]
-    assert nodes[0][3] == {'env': 'Hopper-v5', 'mode': 'lockstep', 'seed': 0, 'wait_for_consumers': 0}
+    assert nodes[0][3] == {'env': 'Hopper-v5', 'env_kwargs': '{}', 'mode': 'lockstep', 'seed': 0,
+                           'wait_for_consumers': 0}
     assert nodes[1][3]['mode'] == 'deterministic' and nodes[1][3]['follow_topic'] == ''
     assert nodes[1][3]['use_sim_time'] is True
 
@@ -117,8 +123,10 @@ def test_launch_with_trainer_runs_the_learning_loop_over_topics(tmp_path):
     import yaml
     from node_process import BIN, NodeProcess
     from trainer_harness import Probe
+    kwargs = '{"reset_noise_scale": 0.02}'  # the env as the actor was trained on it, to bridge and trainer
     nodes = launched_nodes({'env': 'InvertedPendulum-v5', 'trainer': 'true', 'explore': 'true', 'warmup': '300',
-                            'namespace': 'launched', 'run_dir': str(tmp_path / 'run')})
+                            'namespace': 'launched', 'run_dir': str(tmp_path / 'run'), 'env_kwargs': kwargs})
+    assert [p.get('env_kwargs') for _, _, _, p in nodes] == [kwargs, None, kwargs]
     assert sorted(exe for exe, *_ in nodes) == ['policy_node', 'sim_bridge', 'trainer_node']
     probe = Probe('launch_probe')
     procs = []
@@ -138,6 +146,11 @@ def test_launch_with_trainer_runs_the_learning_loop_over_topics(tmp_path):
         assert 'the first announced checkpoint' in procs[1].text(), procs[1].text()[-2000:]
         # the bridge waited for the trainer (wait_for_consumers): it has the stream from index 0
         assert probe.value(status, 'before_join', int) == 0 and 'consumer(s) after' in procs[0].text()
+        # the trainer's actors carry the env_kwargs the launch gave it
+        import glob
+        import json
+        made = sorted(glob.glob(str(tmp_path / 'run' / 'checkpoints' / '*' / 'manifest.json')))
+        assert made and json.load(open(made[-1]))['env_kwargs'] == {'reset_noise_scale': 0.02}, made
     finally:
         for p in reversed(procs):
             p.stop()
