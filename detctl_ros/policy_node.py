@@ -36,6 +36,8 @@ from sim_bridge.bridge import ANSWERS_LABEL
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
                        durability=DurabilityPolicy.VOLATILE)
+# How long states wait for a matched env_spec's data before being served in the configured order (s).
+SPEC_WAIT_S = 5.0
 # Announcements are latched so an explorer started after the trainer still gets the newest actor.
 ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -149,9 +151,12 @@ class PolicyNode(LifecycleNode):
         self.pending_since = None   # monotonic time since when states wait for odom / extras, none answered
         self.sim_command_joints = None  # the order a sim_bridge announced on env_spec (adopted if ours is unset)
         self.sim_spec = None
+        self.sub_spec = None
+        self.spec_wait = None       # monotonic time states began waiting for a matched env_spec's data
+        self.unspecified = 0        # states left unanswered while that env_spec was on its way
         if self.get_parameter('env_spec_topic').value:
-            self.create_subscription(String, self.get_parameter('env_spec_topic').value, self.on_env_spec,
-                                     ANNOUNCE_QOS)
+            self.sub_spec = self.create_subscription(String, self.get_parameter('env_spec_topic').value,
+                                                     self.on_env_spec, ANNOUNCE_QOS)
         follow = self.get_parameter('follow_topic').value
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
@@ -239,6 +244,8 @@ class PolicyNode(LifecycleNode):
             self.get_logger().info('nobody subscribes to %s yet: state not answered [%d so far]' % (
                 self.pub.topic_name, self.unmatched), throttle_duration_sec=5.0)
             return
+        if self.sim_spec is None and self._spec_on_its_way():
+            return
         st = msg.header.stamp
         now_ns = self.get_clock().now().nanoseconds if core.max_age_ns else None
         self.seen_joints = msg.name
@@ -253,6 +260,25 @@ class PolicyNode(LifecycleNode):
                                       'them unless publish_extras:=false)' % self.sub_extras.topic_name,
                                       throttle_duration_sec=5.0)
         self._act(d, t0)
+
+    def _spec_on_its_way(self):
+        # A simulator's env_spec is matched but its (transient local) data not yet here: it can trail the
+        # states by seconds under load, and says the command order, which may differ from ours; so no answer
+        # until it is in (a lockstep bridge republishes the state). Bounded by SPEC_WAIT_S, then we serve as
+        # configured, with a warning. A robot without env_spec is served at once (no matched publisher).
+        if self.sub_spec is None or not self.sub_spec.get_publisher_count():
+            return False
+        now = time.monotonic()
+        if self.spec_wait is None:
+            self.spec_wait = now
+        if now - self.spec_wait > SPEC_WAIT_S:
+            self.get_logger().warning('%s has a publisher but no data after %.0f s: serving in the configured '
+                                      'command order' % (self.sub_spec.topic_name, SPEC_WAIT_S), once=True)
+            return False
+        self.unspecified += 1
+        self.get_logger().info('%s is on its way: state not answered until it is in [%d so far]' % (
+            self.sub_spec.topic_name, self.unspecified), throttle_duration_sec=1.0)
+        return True
 
     def _track_pending(self, core):
         # the time the current run of unanswered, waiting states began (a newer waiting state keeps it)
@@ -545,6 +571,7 @@ class PolicyNode(LifecycleNode):
             'republished_ignored': str(self.core.republished if self.core else 0),
             'resends': str(self.resends),
             'unanswered_no_subscriber': str(self.unmatched),
+            'unanswered_awaiting_env_spec': str(self.unspecified),
             'observation_extras_taken': str(self.extras_seen),
             'rejected_total': str(self.counters.total),
             'watchdog_trips': str(self.watchdog_trips),

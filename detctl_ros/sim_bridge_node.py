@@ -166,7 +166,10 @@ class SimBridgeNode(Node):
         self.ack_hold_s = 0.0     # lockstep: wall time spent holding for slow consumers
         self.hold_since = None    # when the current hold began (None = not holding for a consumer)
 
-        # publishers / subscriptions / services
+        # publishers / subscriptions / services. env_spec first: discovery announces a node's endpoints in
+        # creation order, so a policy that hears our states already knows an env_spec is coming (it waits for
+        # it rather than command in its own joint order)
+        self.pub_spec = self.create_publisher(String, 'env_spec', LATCHED_QOS)
         self.pub_joints = self.create_publisher(JointState, 'joint_states', STATE_QOS)
         self.pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS) if self.sim.has_base else None
         self.pub_clock = self.create_publisher(Clock, p('clock_topic'), STATE_QOS) if p('publish_clock') else None
@@ -179,7 +182,6 @@ class SimBridgeNode(Node):
             Float64MultiArray, 'transitions',
             QoSProfile(depth=p('transitions_depth'), reliability=ReliabilityPolicy.RELIABLE))
         self.pub_episodes = self.create_publisher(String, 'episodes', QoSProfile(depth=100))
-        self.pub_spec = self.create_publisher(String, 'env_spec', LATCHED_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
                                                 self.on_command, COMMAND_QOS)

@@ -397,3 +397,34 @@ def test_an_actor_needing_observation_extras_on_a_robot_without_them_gets_zero_n
     finally:
         probe.close()
         proc.stop()
+
+
+def test_states_wait_for_a_matched_env_spec_so_the_first_commands_use_the_simulators_order(ckpt, reference,
+                                                                                           tmp_path):
+    """A simulator's env_spec (its command order) can arrive seconds after its first states under load: the
+    node leaves the states unanswered while a matched env_spec has not delivered, then commands in the
+    announced order (before: the first commands went out in the checkpoint's order, wrong joints)."""
+    import json
+    from std_msgs.msg import String
+    from detctl_ros.policy_node import ANNOUNCE_QOS
+    r = reference
+    ns = '/specwait'
+    proc = Proc('policy_node', {'checkpoint': ckpt, 'diagnostics_period': 0.25, 'watchdog_timeout': 0.0},
+                str(tmp_path), ros_args=['-r', '__ns:=' + ns])
+    probe = Probe('probe_specwait', node=ns + '/policy_node', ns=ns + '/')
+    spec = probe.node.create_publisher(String, ns + '/env_spec', ANNOUNCE_QOS)  # matched, nothing sent yet
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20)
+        assert probe.spin_until(lambda: spec.get_subscription_count() > 0, 10)
+        assert probe.send_state(3 * SEC, r['names'], r['pos'], r['vel'], timeout=1.0) is None
+        assert probe.spin_until(lambda: int(probe.diag.get('unanswered_awaiting_env_spec', 0)) >= 1, 5), probe.diag
+        order = ['foot_joint', 'thigh_joint', 'leg_joint']
+        spec.publish(String(data=json.dumps({'mode': 'lockstep', 'session': 5, 'command_joints': order,
+                                             'action_spec': r['actor'].manifest['action_spec']})))
+        assert probe.spin_until(lambda: 'announced order' in proc.text(), 5), proc.text()[-2000:]
+        got = probe.send_state(3 * SEC, r['names'], r['pos'], r['vel'])  # the same state, republished
+        assert got is not None and got.tobytes() == r['effort'][[2, 0, 1]].tobytes(), (got, r['effort'])
+    finally:
+        probe.close()
+        proc.stop()
