@@ -20,7 +20,7 @@ cnn_strides:
 command: /work/main/.venv/bin/detctl train --algo dddqn --seed 0 --run-dir runs/results/BreakoutNoFrameskip-v4/dddqn-s0
   --no-progress --set checkpoint_every=10000 --set total_steps=400000 --set eval_every=80000
   --set checkpoint_every=20000 --set learning_starts=10000 --set eps_fraction=0.2
-  --set eval_episodes=5 --set tensorboard=false --set save_replay=true --env BreakoutNoFrameskip-v4
+  --set eval_episodes=5 --set tensorboard=false --set save_replay=true --resume runs/results/BreakoutNoFrameskip-v4/dddqn-s0/checkpoints/latest
 double: true
 dueling: true
 env_id: BreakoutNoFrameskip-v4
@@ -53,7 +53,7 @@ max_grad_norm: 10
 noop_max: 30
 obs_type: pixels
 progress: false
-resume: null
+resume: runs/results/BreakoutNoFrameskip-v4/dddqn-s0/checkpoints/latest
 run_dir: runs/results/BreakoutNoFrameskip-v4/dddqn-s0
 save_replay: true
 screen_size: 84
