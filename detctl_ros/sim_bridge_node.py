@@ -174,8 +174,7 @@ class SimBridgeNode(Node):
         self.pub_odom = self.create_publisher(Odometry, 'odom', STATE_QOS) if self.sim.has_base else None
         self.pub_clock = self.create_publisher(Clock, p('clock_topic'), STATE_QOS) if p('publish_clock') else None
         # positions of the observation's simulator-only elements in the env's observation vector
-        self.extra_index = np.array([e['index'] for e in self.sim.observation_spec['elements']
-                                     if e['source'] == 'extra'], dtype=np.int64)
+        self.extra_index = S.ObservationBuilder(self.sim.observation_spec).extra_index
         self.pub_extras = (self.create_publisher(Float64MultiArray, 'observation_extras', STATE_QOS)
                            if p('publish_extras') and len(self.extra_index) else None)
         self.pub_transitions = self.create_publisher(

@@ -54,10 +54,13 @@ def segment_sizes(obs_dim: int, act_dim: int):
     return [obs_dim, act_dim, 1, obs_dim, 1, 1, 1, 1, 1, 1, 1]
 
 
+def _segments(labels, sizes) -> MultiArrayLayout:
+    return MultiArrayLayout(dim=[MultiArrayDimension(label=f, size=s, stride=s) for f, s in zip(labels, sizes)],
+                            data_offset=0)
+
+
 def make_layout(obs_dim: int, act_dim: int) -> MultiArrayLayout:
-    return MultiArrayLayout(
-        dim=[MultiArrayDimension(label=f, size=s, stride=s) for f, s in zip(FIELDS, segment_sizes(obs_dim, act_dim))],
-        data_offset=0)
+    return _segments(FIELDS, segment_sizes(obs_dim, act_dim))
 
 
 def make_transition_msg(obs_dim: int, act_dim: int) -> Float64MultiArray:
@@ -127,8 +130,7 @@ EXTRAS_FIELDS = ('extras', 'stamp_ns')
 
 def make_extras_msg(n: int) -> Float64MultiArray:
     msg = Float64MultiArray()
-    msg.layout = MultiArrayLayout(dim=[MultiArrayDimension(label='extras', size=n, stride=n),
-                                       MultiArrayDimension(label='stamp_ns', size=1, stride=1)], data_offset=0)
+    msg.layout = _segments(EXTRAS_FIELDS, (n, 1))
     return msg
 
 
