@@ -84,7 +84,9 @@ class RunLogger:
         if tensorboard:
             try:
                 from torch.utils.tensorboard import SummaryWriter
-                self.tb = SummaryWriter(os.path.join(run_dir, 'tb'))
+                # purge_step: TensorBoard hides the earlier processes' events from this step on, as the CSVs drop
+                # their rows past the checkpoint (a resumed run redoes those steps)
+                self.tb = SummaryWriter(os.path.join(run_dir, 'tb'), purge_step=start_step + 1 if start_step else None)
             except ImportError:  # tensorboard is optional at run time
                 self.tb = None
         self.recent = collections.deque(maxlen=20)

@@ -56,3 +56,23 @@ def test_resumed_run_drops_the_interrupted_rows_past_its_checkpoint(tmp_path):
     assert [r['step'] for r in read_csv(str(tmp_path / 'evals.csv'))] == ['5000', '10000']
     RunLogger(str(tmp_path), {}, 30000, tensorboard=False, progress=False, start_step=0).close()  # fresh: as is
     assert len(read_csv(str(tmp_path / 'evals.csv'))) == 2
+
+
+def test_resumed_run_hides_the_interrupted_tensorboard_events_past_its_checkpoint(tmp_path):
+    """TensorBoard (its own event loader) shows each step once: the interrupted process's events after the
+    checkpoint are purged when the resumed run starts writing."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from policies.logger import RunLogger
+    first = RunLogger(str(tmp_path), {}, 100, progress=False)
+    for step in range(10, 90, 10):  # interrupted at 80, last checkpoint at 50
+        first.scalars(step, critic_loss=1.0)
+    first.close()
+    resumed = RunLogger(str(tmp_path), {}, 100, progress=False, start_step=50)
+    for step in range(60, 110, 10):
+        resumed.scalars(step, critic_loss=2.0)
+    resumed.close()
+    acc = EventAccumulator(str(tmp_path / 'tb'))
+    acc.Reload()
+    events = acc.Scalars('train/critic_loss')
+    assert [e.step for e in events] == list(range(10, 110, 10))
+    assert [e.value for e in events] == [1.0] * 5 + [2.0] * 5
