@@ -9,18 +9,19 @@
 # The full-observation run was then continued to 2M steps as the Humanoid row of RESULTS.md:
 #   RUN_NAME=td3-fullobs-s0 results/train.sh td3 Humanoid-v5 0 --set total_steps=2000000
 # Usage: nohup results/humanoid_obs.sh >> runs/results/humanoid_td3_fullobs_s0.log 2>&1 &
-#        results/humanoid_obs.sh --compare      (only copy the evaluation logs and print the comparison)
+#        results/humanoid_obs.sh --compare      (only print the comparison, from the committed logs)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if [ "${1:-}" != "--compare" ]; then
   RUN_NAME=td3-fullobs-s0 results/train.sh td3 Humanoid-v5 0 --set 'env_kwargs={}' --set total_steps=300000 || true
+  # the small evaluation logs are committed (results/humanoid_obs/<run>/evals.csv); the runs themselves are not.
+  # --compare reads the committed ones only, so it leaves the tree as it is
+  for run in td3-s0 td3-fullobs-s0; do
+    if [ -f "runs/results/Humanoid-v5/$run/evals.csv" ]; then
+      mkdir -p "results/humanoid_obs/$run" && cp "runs/results/Humanoid-v5/$run/evals.csv" "results/humanoid_obs/$run/"
+    fi
+  done
 fi
-# the small evaluation logs are committed (results/humanoid_obs/<run>/evals.csv); the runs themselves are not
-for run in td3-s0 td3-fullobs-s0; do
-  if [ -f "runs/results/Humanoid-v5/$run/evals.csv" ]; then
-    mkdir -p "results/humanoid_obs/$run" && cp "runs/results/Humanoid-v5/$run/evals.csv" "results/humanoid_obs/$run/"
-  fi
-done
 .venv/bin/python - <<'PY'
 import csv
 def evals(run):

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 stamp="$VENV/.detctl_stamp"
-want=$(cat requirements.txt requirements-ros.txt setup.py package.xml | sha256sum | cut -c1-16)
+want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml | sha256sum | cut -c1-16)
 
 ros_sourced=0
 if [ "${ROS_DISTRO:-}" = "jazzy" ] && "$PYTHON" -c "import rclpy" >/dev/null 2>&1; then
@@ -27,7 +27,7 @@ if [ ! -x "$VENV/bin/python" ]; then
   fi
 fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
-reqs=(-r requirements.txt)
+reqs=(-r requirements.txt -r requirements-test.txt)
 [ $ros_sourced = 1 ] || reqs+=(-r requirements-ros.txt)
 "$VENV/bin/python" -m pip install -q "${reqs[@]}"
 # Non-editable data files (ament index marker, package.xml) go under the venv prefix; code is editable.

@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""The parameter tables of docs/topics.md, read from the nodes' declare_parameter calls (name, default,
+description), so the docs list every parameter a node declares. test/test_docs.py checks they agree.
+
+Usage: .venv/bin/python scripts/param_table.py           (print the tables)
+       .venv/bin/python scripts/param_table.py --write   (replace them in docs/topics.md, between the markers)
+"""
+import ast
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+NODES = [('sim_bridge', 'detctl_ros/sim_bridge_node.py'), ('policy_node', 'detctl_ros/policy_node.py'),
+         ('trainer_node', 'detctl_ros/trainer_node.py')]
+DOC = os.path.join(ROOT, 'docs', 'topics.md')
+BEGIN, END = '<!-- param_table.py: begin -->', '<!-- param_table.py: end -->'
+
+
+def _description(call):
+    """The description of a descriptor argument: d('...'), ro('...') or ParameterDescriptor(description=...)."""
+    if not isinstance(call, ast.Call):
+        return ''
+    for kw in call.keywords:
+        if kw.arg == 'description' and isinstance(kw.value, ast.Constant):
+            return kw.value.value
+    if call.args and isinstance(call.args[0], ast.Constant) and isinstance(call.args[0].value, str):
+        return call.args[0].value
+    return ''
+
+
+def parameters(path):
+    """[(name, default source text, description)] in declaration order."""
+    src = open(os.path.join(ROOT, path)).read()
+    out = []
+    for node in ast.walk(ast.parse(src)):
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+                and node.func.attr == 'declare_parameter' and node.args
+                and isinstance(node.args[0], ast.Constant)):
+            default = ast.get_source_segment(src, node.args[1]) if len(node.args) > 1 else ''
+            try:
+                ast.literal_eval(node.args[1])
+            except (ValueError, IndexError):  # e.g. the bridge's joints: the model's, known at start
+                default = 'from the model'
+            desc = _description(node.args[2]) if len(node.args) > 2 else ''
+            out.append((node.lineno, node.args[0].value, default, desc))
+    return [p[1:] for p in sorted(out)]
+
+
+def tables():
+    lines = []
+    for name, path in NODES:
+        lines += ['', '**%s** (`%s`)' % (name, path), '', '| parameter | default | meaning |', '|---|---|---|']
+        for pname, default, desc in parameters(path):
+            lines.append('| `%s` | `%s` | %s |' % (pname, default.replace('|', '\\|'), desc.replace('|', '\\|')))
+    return lines[1:]
+
+
+def write(path=DOC):
+    text = open(path).read()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    with open(path + '.tmp', 'w') as f:
+        f.write(head + BEGIN + '\n' + '\n'.join(tables()) + '\n' + END + tail)
+    os.replace(path + '.tmp', path)
+
+
+def documented(path=DOC):
+    text = open(path).read()
+    return text.split(BEGIN, 1)[1].split(END, 1)[0].strip('\n').split('\n')
+
+
+if __name__ == '__main__':
+    if '--write' in sys.argv[1:]:
+        write()
+    else:
+        print('\n'.join(tables()))
