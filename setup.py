@@ -1,3 +1,4 @@
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -14,6 +15,11 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
+    ] + [  # the shipped actors: -p checkpoint:=package://detctl_ros/actors/<env> wherever the package is installed
+        ('share/' + package_name + '/actors/' + os.path.basename(d),
+         [os.path.join(d, f) for f in ('manifest.json', 'weights.safetensors', 'verification.json')
+          if os.path.exists(os.path.join(d, f))])
+        for d in sorted(glob('results/actors/*')) if os.path.exists(os.path.join(d, 'manifest.json'))
     ],
     install_requires=['setuptools'],
     zip_safe=False,

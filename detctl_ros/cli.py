@@ -199,6 +199,13 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from policies.checkpoint import CheckpointError
     from policies.config import ConfigError
+    from detctl_ros import package_uri
+    if isinstance(getattr(args, 'checkpoint', None), str):  # eval/export/ship read package:// names too
+        try:
+            args.checkpoint = package_uri.resolve(args.checkpoint)
+        except ValueError as e:
+            print('detctl %s: error: %s' % (args.command, e), file=sys.stderr)
+            return 2
     try:
         return COMMANDS[args.command][1](args)
     except (CheckpointError, ConfigError, KeyError) as e:

@@ -26,6 +26,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import Trigger
 
+from detctl_ros import package_uri
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
                                      RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
@@ -53,6 +54,10 @@ def load_served(path, backend='torch', command_joints=None, seen_joints=None, ex
                 allow_extras=False):
     """Load + validate a checkpoint; raises with a clear reason. Runs in the loader thread."""
     from policies.checkpoint import CheckpointError, load_manifest
+    try:
+        path = package_uri.resolve(path)
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
     manifest = load_manifest(path)  # cheap checks first: a bad manifest fails before any weights are read
     probs = checkpoint_problems(manifest, command_joints, seen_joints, allow_extras)
     if probs:
@@ -78,7 +83,9 @@ class PolicyNode(LifecycleNode):
     def __init__(self, **node_kwargs):
         super().__init__('policy_node', **node_kwargs)
         d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve (changing it hot-reloads); may '
+        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve, or package://<pkg>/<path> (e.g. '
+                                                   'package://detctl_ros/actors/Hopper-v5, a shipped actor); '
+                                                   'changing it hot-reloads; may '
                                                    'be empty in explore mode with follow_topic: the first '
                                                    'announced checkpoint is served'))
         self.declare_parameter('autostart', True, d('configure and activate at start'))

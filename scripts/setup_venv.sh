@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 stamp="$VENV/.detctl_stamp"
-want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml | sha256sum | cut -c1-16)
+want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml results/actors/*/manifest.json | sha256sum | cut -c1-16)
 
 ros_sourced=0
 if [ "${ROS_DISTRO:-}" = "jazzy" ] && "$PYTHON" -c "import rclpy" >/dev/null 2>&1; then
@@ -39,5 +39,12 @@ install -D -m 644 resource/detctl_ros "$prefix/share/ament_index/resource_index/
 install -D -m 644 package.xml "$prefix/share/detctl_ros/package.xml"
 mkdir -p "$prefix/share/detctl_ros/launch"
 cp -f launch/*.py "$prefix/share/detctl_ros/launch/" 2>/dev/null || true
+for d in results/actors/*/; do   # the shipped actors, as setup.py installs them (package://detctl_ros/actors/<env>)
+  env=$(basename "$d")
+  mkdir -p "$prefix/share/detctl_ros/actors/$env"
+  for f in manifest.json weights.safetensors verification.json; do
+    if [ -f "$d$f" ]; then cp -f "$d$f" "$prefix/share/detctl_ros/actors/$env/"; fi
+  done
+done
 echo "$want-$ros_sourced" > "$stamp"
 echo "[setup] ready: $VENV"

@@ -1,5 +1,6 @@
 """The package installs both ways: a venv install (ament index under the venv prefix, console scripts on PATH)
 and `colcon build` (executables in install/<pkg>/lib/<pkg>/, where `ros2 run` looks)."""
+import json
 import os
 import shutil
 import subprocess
@@ -40,6 +41,7 @@ def test_wheel_carries_ament_index_and_console_scripts(tmp_path):
     names = zipfile.ZipFile(tmp_path / whl).namelist()
     assert 'detctl_ros-0.1.0.data/data/share/ament_index/resource_index/packages/detctl_ros' in names
     assert 'detctl_ros-0.1.0.data/data/share/detctl_ros/package.xml' in names
+    assert 'detctl_ros-0.1.0.data/data/share/detctl_ros/actors/Hopper-v5/weights.safetensors' in names
     assert any(n.startswith('policies/configs/td3/') for n in names)
     entry = zipfile.ZipFile(tmp_path / whl).read('detctl_ros-0.1.0.dist-info/entry_points.txt').decode()
     for exe in EXES:
@@ -73,3 +75,12 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
                         'print(os.path.exists(os.path.join(c.CONFIG_ROOT, "td3", "default.yaml")))'],
                        cwd=str(tmp_path), env=env, capture_output=True, text=True, timeout=60)
     assert r.stdout.strip() == 'True', r.stderr
+    # the shipped actors are installed into the package's share directory and served by package:// name
+    ver = json.load(open(os.path.join(REPO, 'results', 'actors', 'Hopper-v5', 'verification.json')))
+    r = subprocess.run([sys.executable, _ros2_run(str(install), 'detctl_ros', 'detctl'), 'eval',
+                        'package://detctl_ros/actors/Hopper-v5', '--episodes', '1', '--json'],
+                       cwd=str(tmp_path), env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out['checkpoint'] == str(install / 'share' / 'detctl_ros' / 'actors' / 'Hopper-v5')
+    assert out['returns'] == ver['offline']['returns'][:1]
