@@ -27,7 +27,7 @@ def resolve(path):
     searched = ament_prefixes()
     for prefix in searched:
         if os.path.isfile(os.path.join(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)):
-            share = os.path.join(prefix, 'share', package)
+            share = os.path.normpath(os.path.join(prefix, 'share', package))
             target = os.path.normpath(os.path.join(share, rest))
             if target != share and not target.startswith(share + os.sep):
                 raise ValueError('%s: leaves the share directory of %s' % (path, package))

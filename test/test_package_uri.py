@@ -21,6 +21,8 @@ def test_resolves_through_ament_prefix_path_first(tmp_path, monkeypatch):
     monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join([a, b]))
     assert package_uri.resolve('package://pkg/actors/Hopper-v5') == os.path.join(share_a, 'actors', 'Hopper-v5')
     assert package_uri.resolve('package://pkg') == share_a
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.path.join(b, '..', 'a') + os.sep)  # an unnormalised prefix
+    assert package_uri.resolve('package://pkg/actors') == os.path.join(share_a, 'actors')
     for plain in ('runs/x/final', '/abs/path', ''):
         assert package_uri.resolve(plain) == plain
 
