@@ -14,10 +14,11 @@ from __future__ import annotations
 import collections
 import os
 import re
-import sys
 
 from mcap.reader import make_reader
 from mcap.writer import Writer
+
+from detctl_ros import package_uri
 
 PRIMITIVES = {'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
               'uint32', 'int64', 'uint64', 'string', 'wstring'}
@@ -32,7 +33,7 @@ class BagError(ValueError):
 # ---------------------------------------------------------------------------------------------- schemas
 def _msg_file(pkg, name):
     """The installed .msg text: <prefix>/share/<pkg>/msg/<name>.msg under AMENT_PREFIX_PATH or this venv."""
-    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p] + [sys.prefix]
+    prefixes = package_uri.ament_prefixes()
     for prefix in prefixes:
         path = os.path.join(prefix, 'share', pkg, 'msg', name + '.msg')
         if os.path.exists(path):

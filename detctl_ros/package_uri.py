@@ -28,6 +28,7 @@ def resolve(path):
     for prefix in searched:
         if os.path.isfile(os.path.join(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)):
             share = os.path.normpath(os.path.join(prefix, 'share', package))
+            # lexical check (normpath, not realpath): colcon --symlink-install links into the source tree
             target = os.path.normpath(os.path.join(share, rest))
             if target != share and not target.startswith(share + os.sep):
                 raise ValueError('%s: leaves the share directory of %s' % (path, package))

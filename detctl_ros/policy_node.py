@@ -50,14 +50,20 @@ def checkpoint_id(path, manifest):
                          str(manifest.get('weights_sha256', ''))[:12])
 
 
+def resolve_checkpoint(path):
+    """A checkpoint parameter or announcement -> its directory (package://<pkg>/<path> through the ament index)."""
+    from policies.checkpoint import CheckpointError
+    try:
+        return package_uri.resolve(path)
+    except ValueError as e:
+        raise CheckpointError(str(e)) from None
+
+
 def load_served(path, backend='torch', command_joints=None, seen_joints=None, explore=None, probe_obs=None,
                 allow_extras=False):
     """Load + validate a checkpoint; raises with a clear reason. Runs in the loader thread."""
     from policies.checkpoint import CheckpointError, load_manifest
-    try:
-        path = package_uri.resolve(path)
-    except ValueError as e:
-        raise CheckpointError(str(e)) from None
+    path = resolve_checkpoint(path)
     manifest = load_manifest(path)  # cheap checks first: a bad manifest fails before any weights are read
     probs = checkpoint_problems(manifest, command_joints, seen_joints, allow_extras)
     if probs:
@@ -408,7 +414,7 @@ class PolicyNode(LifecycleNode):
         if self.get_parameter('mode').value != 'explore':
             return None
         from policies.checkpoint import load_manifest
-        spec = load_manifest(path)['action_spec']
+        spec = load_manifest(resolve_checkpoint(path))['action_spec']
         end = self.get_parameter('explore_sigma_end').value
         sigma = self.get_parameter('explore_sigma').value
         return ExplorationNoise(spec['low'], spec['high'], sigma, end if end >= 0 else sigma,
@@ -481,8 +487,8 @@ class PolicyNode(LifecycleNode):
             if p.name == 'checkpoint' and (self.core is not None or self.awaiting_checkpoint) and p.value:
                 from policies.checkpoint import CheckpointError, load_manifest
                 try:  # quick manifest checks answer the `ros2 param set` at once; weights load in background
-                    probs = checkpoint_problems(load_manifest(p.value), self._command_joints(), self.seen_joints,
-                                                self._allow_extras())
+                    probs = checkpoint_problems(load_manifest(resolve_checkpoint(p.value)), self._command_joints(),
+                                                self.seen_joints, self._allow_extras())
                 except CheckpointError as e:
                     probs = [str(e)]
                 if probs:

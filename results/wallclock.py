@@ -2,10 +2,10 @@
 """Training wall-clock of results runs, from their CSV logs, over all the processes a run was resumed in.
 
 A run's episodes.csv holds one row per training episode with `wall_s`. Runs logged before 6a291a3 restart
-`wall_s` at 0 in every process; later ones continue from the checkpoint's stored seconds. Either way a new
-process shows as `wall_s` going down, so a process's time is its last row's `wall_s` minus its first's (this
-leaves out the seconds to each process's first episode end) and the run's time is the sum over processes (the
-steps an interrupted process did past its checkpoint were paid for, so they count).
+`wall_s` at 0 in every process (and keep the interrupted process's rows past the checkpoint): there `wall_s`
+goes down where a process began. Later processes continue from the checkpoint's stored seconds, so a chain of
+them reads as one series. Either way each series's last `wall_s` is its training seconds, and the run's are
+their sum (an old-style interrupted process's steps past its checkpoint were paid for, so they count).
 
 Usage: .venv/bin/python results/wallclock.py RUN_DIR... [--to STEP]
   e.g. .venv/bin/python results/wallclock.py results/curves/data/Hopper-v5/td3-s0 --to 300000
@@ -15,30 +15,35 @@ import csv
 import os
 
 
-def processes(rows):
-    """[(first_step, last_step, seconds)] for each process of a run, in order."""
-    out, start, prev = [], None, None
+def processes(rows, to_step=None):
+    """[(first_step, last_step, seconds)] for each series of a run (see above), in order; with `to_step`, up to
+    the first row at or past it."""
+    out, first, prev = [], None, None
     for r in rows:
         step, wall = float(r['step']), float(r['wall_s'])
         if prev is not None and wall < prev[1]:
-            out.append((start[0], prev[0], prev[1] - start[1]))
-            start = None
-        if start is None:
-            start = (step, wall)
+            out.append((first, prev[0], prev[1]))
+            first = None
+        if first is None:
+            first = step
         prev = (step, wall)
+        if to_step is not None and step >= to_step:
+            break
     if prev is not None:
-        out.append((start[0], prev[0], prev[1] - start[1]))
+        out.append((first, prev[0], prev[1]))
     return out
 
 
 def seconds_to(rows, step):
     """Training seconds until the first row at or past `step` (None when the run never got there)."""
-    kept = []
-    for r in rows:
-        kept.append(r)
-        if float(r['step']) >= step:
-            return sum(s for _, _, s in processes(kept))
-    return None
+    if not any(float(r['step']) >= step for r in rows):
+        return None
+    return sum(s for _, _, s in processes(rows, step))
+
+
+def read_rows(run):
+    with open(os.path.join(run, 'episodes.csv'), newline='') as f:
+        return [r for r in csv.DictReader(f) if r.get('step') and r.get('wall_s')]
 
 
 def main():
@@ -47,12 +52,10 @@ def main():
     ap.add_argument('--to', type=float, help='also print the seconds to reach this env step')
     a = ap.parse_args()
     for run in a.runs:
-        path = os.path.join(run, 'episodes.csv')
-        with open(path, newline='') as f:
-            rows = [r for r in csv.DictReader(f) if r.get('wall_s')]
+        rows = read_rows(run)
         procs = processes(rows)
         total = sum(s for _, _, s in procs)
-        print('%s: %d processes, %.0f s = %.2f h' % (run, len(procs), total, total / 3600))
+        print('%s: %d series, %.0f s = %.2f h' % (run, len(procs), total, total / 3600))
         for first, last, s in procs:
             print('  steps %9.0f .. %9.0f  %8.0f s' % (first, last, s))
         if a.to:

@@ -28,21 +28,34 @@ def _description(call):
     return ''
 
 
+def declare_calls(tree):
+    """Every `<x>.declare_parameter(...)` / `<x>.declare_parameters(...)` call in a module's AST."""
+    return [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+            and n.func.attr in ('declare_parameter', 'declare_parameters')]
+
+
 def parameters(path):
-    """[(name, default source text, description)] in declaration order."""
+    """[(name, default source text, description)] in declaration order. Only the one-parameter form with a
+    literal name is read (all this package uses; test_docs checks no other form appears)."""
     src = open(os.path.join(ROOT, path)).read()
     out = []
-    for node in ast.walk(ast.parse(src)):
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-                and node.func.attr == 'declare_parameter' and node.args
-                and isinstance(node.args[0], ast.Constant)):
-            default = ast.get_source_segment(src, node.args[1]) if len(node.args) > 1 else ''
+    for node in declare_calls(ast.parse(src)):
+        if node.func.attr != 'declare_parameter':
+            continue
+        args = list(node.args) + [None] * 3
+        kw = {k.arg: k.value for k in node.keywords}
+        name, value, descriptor = args[0] or kw.get('name'), args[1] or kw.get('value'), args[2] or kw.get('descriptor')
+        if not (isinstance(name, ast.Constant) and isinstance(name.value, str)):
+            continue
+        if value is None:
+            default = 'none'
+        else:
             try:
-                ast.literal_eval(node.args[1])
-            except (ValueError, IndexError):  # e.g. the bridge's joints: the model's, known at start
+                ast.literal_eval(value)
+                default = ast.get_source_segment(src, value)
+            except ValueError:  # e.g. the bridge's joints: the model's, known at start
                 default = 'from the model'
-            desc = _description(node.args[2]) if len(node.args) > 2 else ''
-            out.append((node.lineno, node.args[0].value, default, desc))
+        out.append((node.lineno, name.value, default, _description(descriptor)))
     return [p[1:] for p in sorted(out)]
 
 

@@ -7,7 +7,9 @@ cd "$(dirname "$0")/.."
 VENV=${VENV:-.venv}
 PYTHON=${PYTHON:-python3}
 stamp="$VENV/.detctl_stamp"
-want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml results/actors/*/manifest.json | sha256sum | cut -c1-16)
+shopt -s nullglob
+actors=(results/actors/*/manifest.json)   # their weights' sha256 is in the manifest
+want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml scripts/setup_venv.sh "${actors[@]}" | sha256sum | cut -c1-16)
 
 ros_sourced=0
 if [ "${ROS_DISTRO:-}" = "jazzy" ] && "$PYTHON" -c "import rclpy" >/dev/null 2>&1; then
@@ -39,8 +41,9 @@ install -D -m 644 resource/detctl_ros "$prefix/share/ament_index/resource_index/
 install -D -m 644 package.xml "$prefix/share/detctl_ros/package.xml"
 mkdir -p "$prefix/share/detctl_ros/launch"
 cp -f launch/*.py "$prefix/share/detctl_ros/launch/" 2>/dev/null || true
-for d in results/actors/*/; do   # the shipped actors, as setup.py installs them (package://detctl_ros/actors/<env>)
-  env=$(basename "$d")
+rm -rf "$prefix/share/detctl_ros/actors"   # the shipped actors, as setup.py installs them (package://detctl_ros/actors/<env>)
+for m in "${actors[@]}"; do
+  d=$(dirname "$m")/ env=$(basename "$(dirname "$m")")
   mkdir -p "$prefix/share/detctl_ros/actors/$env"
   for f in manifest.json weights.safetensors verification.json; do
     if [ -f "$d$f" ]; then cp -f "$d$f" "$prefix/share/detctl_ros/actors/$env/"; fi

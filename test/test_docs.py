@@ -15,8 +15,9 @@ def test_parameter_tables_in_topics_md_match_the_nodes():
 
 def test_parameter_extraction_sees_every_declared_parameter():
     """The table reads the calls themselves: each node file's declare_parameter count matches."""
+    import ast
     for _, path in param_table.NODES:
-        src = open(os.path.join(ROOT, path)).read()
+        calls = param_table.declare_calls(ast.parse(open(os.path.join(ROOT, path)).read()))
         names = [name for name, _, _ in param_table.parameters(path)]
-        assert len(names) == src.count('.declare_parameter(') == len(set(names)), path
+        assert len(names) == len(calls) == len(set(names)), path  # one literal-named parameter a call
         assert all(desc for _, _, desc in param_table.parameters(path)), path  # each has a description

@@ -2,16 +2,18 @@
 it parses, names only executables this package installs, and passes only parameters the nodes declare."""
 import ast
 import os
-import re
+import sys
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAUNCH = os.path.join(REPO, 'launch', 'detctl.launch.py')
-NODE_FILES = {'sim_bridge': 'sim_bridge_node.py', 'policy_node': 'policy_node.py', 'trainer_node': 'trainer_node.py'}
+sys.path.insert(0, os.path.join(REPO, 'scripts'))
+import param_table  # noqa: E402  (the declared parameters, read as docs/topics.md's tables are)
+
+NODE_FILES = dict(param_table.NODES)
 
 
 def _declared(exe):
-    src = open(os.path.join(REPO, 'detctl_ros', NODE_FILES[exe])).read()
-    return set(re.findall(r"declare_parameter\(\s*'([a-z_]+)'", src)) | {'use_sim_time'}
+    return {name for name, _, _ in param_table.parameters(NODE_FILES[exe])} | {'use_sim_time'}
 
 
 def test_launch_file_uses_installed_executables_and_declared_parameters():

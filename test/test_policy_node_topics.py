@@ -428,3 +428,36 @@ def test_states_wait_for_a_matched_env_spec_so_the_first_commands_use_the_simula
     finally:
         probe.close()
         proc.stop()
+
+
+def test_package_uri_checkpoints_at_configure_and_on_hot_reload(ckpt, reference, tmp_path):
+    """`package://detctl_ros/actors/Hopper-v5` (the shipped actor, installed under the package's share
+    directory) serves at configure, is accepted as a hot reload, and a wrong package:// name is refused at the
+    `ros2 param set` with the reason while the served actor goes on."""
+    from detctl_ros.package_uri import resolve
+    from policies.actor import load_actor
+    from sim_bridge.spec import ActionMap
+    r = reference
+    shipped = load_actor(resolve('package://detctl_ros/actors/Hopper-v5'))
+    amap = ActionMap(shipped.manifest['action_spec'])
+    obs = np.concatenate([r['pos'][1:], r['vel']])  # Hopper-v5's observation of the reference state
+    want = np.clip(amap.ctrl_to_effort(shipped.act(obs)), amap.effort_lo, amap.effort_hi)
+    proc = Proc('policy_node', {'checkpoint': 'package://detctl_ros/actors/Hopper-v5', 'diagnostics_period': 0.25},
+                str(tmp_path))
+    probe = Probe('probe_package_uri')
+    try:
+        probe.wait_for_node()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()[-2000:]
+        assert probe.send_state(10 * SEC, r['names'], r['pos'], r['vel']).tobytes() == want.tobytes()
+        res = probe.set_param('checkpoint', 'package://detctl_ros/actors/Walker2d-v5')
+        assert not res.successful and 'no such path' in res.reason, res.reason
+        res = probe.set_param('checkpoint', ckpt)  # away and back by package:// name
+        assert res.successful
+        assert probe.spin_until(lambda: probe.diag.get('checkpoint', '').startswith('final@'), 10), probe.diag
+        assert probe.send_state(20 * SEC, r['names'], r['pos'], r['vel']).tobytes() == r['effort'].tobytes()
+        assert probe.set_param('checkpoint', 'package://detctl_ros/actors/Hopper-v5').successful
+        assert probe.spin_until(lambda: probe.diag.get('checkpoint', '').startswith('Hopper-v5@'), 10), probe.diag
+        assert probe.send_state(30 * SEC, r['names'], r['pos'], r['vel']).tobytes() == want.tobytes()
+    finally:
+        probe.close()
+        proc.stop()
