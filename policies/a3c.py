@@ -155,7 +155,9 @@ def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
                 done_buf.append(float(terminated))
                 obs = next_obs
                 if 'episode' in info:
-                    episodes.put(('episode', rank, float(info['episode']['r']), int(info['episode']['l'])))
+                    # the run's env step at this episode's end (global_step counts whole rollouts, so add ours)
+                    episodes.put(('episode', rank, float(info['episode']['r']), int(info['episode']['l']),
+                                  global_step.value + len(rew_buf)))
                 if terminated or truncated:
                     break
             bootstrap = 0.0 if terminated else float(local(torch.as_tensor(obs).unsqueeze(0))[1][0])
@@ -178,7 +180,7 @@ def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
             updates.value += 1
             u = updates.value
         if rank == 0 and u % cfg['log_every'] < cfg['workers']:
-            episodes.put(('loss', {k: float(v) for k, v in parts.items()}))
+            episodes.put(('loss', {k: float(v) for k, v in parts.items()}, global_step.value))
     env.close()
 
 
@@ -277,9 +279,9 @@ def train(cfg):
                 item = episodes.get(timeout=0.2)
                 if item[0] == 'episode':
                     games += 1
-                    logger.episode(global_step.value, item[2], item[3], worker=item[1])
+                    logger.episode(item[4], item[2], item[3], worker=item[1])
                 else:
-                    logger.scalars(global_step.value, **item[1])
+                    logger.scalars(item[2], **item[1])
             except queue_mod.Empty:
                 pass
             step = global_step.value

@@ -99,6 +99,11 @@ def test_a3c_checkpoint_resumes(tmp_path):
     cfg.update(run_dir=str(tmp_path / 'a'), resume=None, command='pytest', progress=False)
     first = train(cfg)
     assert load_manifest(os.path.join(cfg['run_dir'], 'checkpoints', 'latest'))['env_steps'] >= 1000
+    # one worker: each episode row's step is the env steps taken when it ended (the lengths so far), not the
+    # count when the main process happened to read it
+    from policies.logger import read_csv
+    rows = read_csv(os.path.join(cfg['run_dir'], 'episodes.csv'))
+    assert [int(r['step']) for r in rows] == list(np.cumsum([int(r['length']) for r in rows])), rows[:5]
     cfg2 = dict(cfg, total_steps=4000, resume=first, run_dir=str(tmp_path / 'b'))
     second = train(cfg2)
     m = load_manifest(second)
