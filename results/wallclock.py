@@ -6,6 +6,7 @@ A run's episodes.csv holds one row per training episode with `wall_s`. Runs logg
 goes down where a process began. Later processes continue from the checkpoint's stored seconds, so a chain of
 them reads as one series. Either way each series's last `wall_s` is its training seconds, and the run's are
 their sum (an old-style interrupted process's steps past its checkpoint were paid for, so they count).
+`wall_s` is wall-clock: time a process sat stopped (SIGSTOP while CI had the core) counts too.
 
 Usage: .venv/bin/python results/wallclock.py RUN_DIR... [--to STEP]
   e.g. .venv/bin/python results/wallclock.py results/curves/data/Hopper-v5/td3-s0 --to 300000
