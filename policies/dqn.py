@@ -8,7 +8,9 @@ Observations: stacked 84x84 frames (Nature CNN, frame-once replay), Atari RAM by
 or plain vectors such as CartPole (MLP). Exploration: epsilon-greedy, linear in env steps (standard:
 1.0 -> 0.01 over 10 % of the steps) or in episodes (the seed: 0.6 -> 0.1 over 500 games). The seed's
 tricks are options: `write_prob` (randomly skip writing a transition) and `train_every` ("skip frame":
-one update every k env steps). Target net copied every `target_update_every` env steps (C).
+one update every k env steps). Target net copied every `target_update_every` env steps (C). `n_step` > 1
+(pixels) regresses onto n-step returns, r_t + ... + gamma^(m-1) r_(t+m-1) + gamma^m Qhat(s_(t+m), .), built
+by the frame replay (policies/frame_replay.py).
 
 `load_policy` returns an epsilon-greedy policy with the checkpoint's `eval_epsilon` (0 = greedy, the
 literature evaluates Atari at 0.001-0.05) and a fixed-seed RNG, so an evaluation is reproducible.
@@ -90,7 +92,8 @@ class DQN:
         with torch.no_grad(), self.autocast():
             next_q_target = self.q_target(next_obs).float()
             next_q_online = self.q(next_obs).float() if cfg['double'] else None
-            y = td_target(rew, done, cfg['gamma'], next_q_target, next_q_online)
+            # n-step replay: gamma^m per sample for the m rewards already summed into rew
+            y = td_target(rew, done, batch.get('discount', cfg['gamma']), next_q_target, next_q_online)
 
         # Regress Q(s, a) onto y.
         with self.autocast():
@@ -240,9 +243,14 @@ def train(cfg):
     if cfg['loss'] not in ('huber', 'mse'):
         raise ConfigError('loss must be "huber" or "mse", got %r' % cfg['loss'])
     epsilon_at(cfg, 0, 0)  # validates the schedule before any env is built
+    if not isinstance(cfg.get('n_step', 1), int) or cfg.get('n_step', 1) < 1:
+        raise ConfigError('n_step must be an integer >= 1, got %r' % (cfg.get('n_step', 1),))
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
     kind = obs_kind(cfg)
+    if cfg.get('n_step', 1) > 1 and kind != 'pixels':
+        raise ConfigError('n_step %d: n-step returns are implemented in the frame replay only (Atari pixels); '
+                          'use n_step: 1 for %s observations' % (cfg.get('n_step', 1), kind))
     prep = atari.default_preprocessing(cfg['env_id'], cfg)
     env = make_train_env(cfg, prep)
     eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
@@ -256,7 +264,8 @@ def train(cfg):
     capacity = int(cfg['buffer_size'])  # np.zeros commits pages lazily: a short run touches only what it uses
     if kind == 'pixels':
         replay = FrameReplay(capacity, frame_shape=env.observation_space.shape[1:],
-                             stack=env.observation_space.shape[0], seed=seed + 1)
+                             stack=env.observation_space.shape[0], seed=seed + 1, n_step=cfg.get('n_step', 1),
+                             gamma=cfg['gamma'])
     else:
         obs_dim = int(np.prod(env.observation_space.shape))
         replay = ReplayBuffer(capacity, obs_dim, 1, obs_dtype=np.uint8 if kind == 'ram' else np.float32, seed=seed + 1)

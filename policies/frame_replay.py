@@ -7,6 +7,10 @@ ending at k). Frames before an episode's first are padded with that first frame,
 FrameStackObservation pads after reset, so rebuilt stacks equal what the agent saw. 10^6 slots = 6.6 GiB.
 
 Sampling returns the same dict of tensors as policies.buffers.ReplayBuffer (obs, act, rew, next_obs, done).
+With `n_step` > 1 (Sutton 1988; Rainbow's n = 3) `rew` is the discounted sum of up to n rewards, `next_obs` the
+observation after the last of them, `done` whether that one terminated, and `discount` = gamma^m for the m
+rewards summed: an n-step return is cut short at a termination, an episode boundary (a time-limit truncation
+bootstraps from its last observation) and the newest stored step.
 """
 import ast
 
@@ -17,7 +21,10 @@ import torch
 class FrameReplay:
     FIELDS = ('frames', 'act', 'rew', 'done', 'pos', 'sampleable')
 
-    def __init__(self, capacity, frame_shape=(84, 84), stack=4, seed=0, verbose=True):
+    def __init__(self, capacity, frame_shape=(84, 84), stack=4, seed=0, verbose=True, n_step=1, gamma=0.99):
+        if int(n_step) < 1:
+            raise ValueError('FrameReplay n_step must be >= 1, got %r' % (n_step,))
+        self.n_step, self.gamma = int(n_step), float(gamma)
         if capacity <= stack + 1:
             raise ValueError('FrameReplay capacity %d must exceed the stack size %d + 1' % (capacity, stack))
         self.capacity = int(capacity)
@@ -93,16 +100,35 @@ class FrameReplay:
         back = np.minimum(self.stack - 1 - self._j[None, :], self.pos[idx][:, None])
         return (idx[:, None] - back) % self.capacity
 
+    def n_step_return(self, idx):
+        """-> (reward sum, last slot, steps m) of the up-to-n-step returns starting at slots idx."""
+        ret = self.rew[idx].astype(np.float64)
+        last = idx.copy()
+        m = np.ones(len(idx), dtype=np.int64)
+        going = self.done[idx] == 0
+        newer = (self.ptr - 1 - idx) % self.capacity  # slots written after idx (the ring's newest is ptr - 1)
+        for j in range(1, self.n_step):
+            nxt = (idx + j) % self.capacity
+            # same episode: positions count up by one from its reset frame (a new episode restarts at 0)
+            going &= (j <= newer) & (self.pos[nxt] == self.pos[idx] + j)
+            ret += np.where(going, self.gamma ** j * self.rew[nxt], 0.0)
+            last = np.where(going, nxt, last)
+            m += going
+            going &= self.done[nxt] == 0
+        return ret.astype(np.float32), last, m
+
     def sample(self, batch_size):
         idx = self.sample_indices(batch_size)
         prev = (idx - 1) % self.capacity
-        return {
-            'obs': torch.from_numpy(self.frames[self.stack_slots(prev)]),
-            'act': torch.from_numpy(self.act[idx]),
-            'rew': torch.from_numpy(self.rew[idx]),
-            'next_obs': torch.from_numpy(self.frames[self.stack_slots(idx)]),
-            'done': torch.from_numpy(self.done[idx]),
-        }
+        batch = {'obs': torch.from_numpy(self.frames[self.stack_slots(prev)]), 'act': torch.from_numpy(self.act[idx])}
+        if self.n_step == 1:
+            last, rew = idx, self.rew[idx]
+        else:
+            rew, last, m = self.n_step_return(idx)
+            batch['discount'] = torch.from_numpy((self.gamma ** m).astype(np.float32))
+        batch.update(rew=torch.from_numpy(rew), next_obs=torch.from_numpy(self.frames[self.stack_slots(last)]),
+                     done=torch.from_numpy(self.done[last]))
+        return batch
 
     # Resume support: plain arrays via np.savez, read back with allow_pickle=False.
     def save(self, path):

@@ -26,6 +26,28 @@ def test_double_target_argmax_online_value_target():
     assert not torch.allclose(y, td_target(rew, done, 0.5, q_next_target))
 
 
+def test_n_step_target_takes_a_discount_per_sample():
+    # rew already holds r_t + gamma r_(t+1) + ...; the bootstrap is discounted by gamma^m, m per sample
+    rew = torch.tensor([2.71, 1.0, 0.5])
+    done = torch.tensor([0.0, 0.0, 1.0])
+    discount = torch.tensor([0.729, 0.9, 0.81])
+    q_next_target = torch.tensor([[1.0, 2.0], [3.0, -1.0], [5.0, 5.0]])
+    y = td_target(rew, done, discount, q_next_target)
+    assert torch.allclose(y, torch.tensor([2.71 + 0.729 * 2.0, 1.0 + 0.9 * 3.0, 0.5]))
+
+
+def test_n_step_is_refused_where_no_replay_implements_it(tmp_path):
+    from policies.config import ConfigError, load_config
+    from policies.dqn import train
+    cfg = load_config('dqn', 'CartPole-v1', None, ['n_step=3'])
+    cfg.update(run_dir=str(tmp_path), resume=None, command='test', progress=False)
+    with pytest.raises(ConfigError, match='frame replay only'):
+        train(cfg)
+    cfg['n_step'] = 0
+    with pytest.raises(ConfigError, match='integer >= 1'):
+        train(cfg)
+
+
 def test_dueling_combine_formula():
     v = torch.tensor([[1.0], [-2.0]])
     a = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 6.0]])

@@ -18,6 +18,7 @@ batch_size: 32
 lr: 1.0e-4
 adam_eps: 1.5e-4
 gamma: 0.99
+n_step: 1                    # n-step returns (Rainbow: 3); frame replay (pixels) only
 loss: huber                  # huber | mse
 max_grad_norm: 10
 train_every: 4               # one update every 4 agent steps
