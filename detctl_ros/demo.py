@@ -130,12 +130,16 @@ def main(argv=None):
         print('[demo] error: %s' % e, file=sys.stderr)
         status = 1
     finally:
-        # Stop the actor first: on SIGINT it must publish zero effort.
+        # Stop the actor first: on SIGINT it must publish zero effort. The bridge goes once that is seen (the
+        # policy then waits up to 1 s for its readers' acks; a bridge left running meanwhile warns of no command).
+        last_cmd[0] = None
         policy.send_signal(signal.SIGINT)
         end = time.time() + 10
         while policy.poll() is None and time.time() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
-        for _ in range(10):
+            if last_cmd[0] is not None and not np.any(last_cmd[0]):
+                break
+        for _ in range(4):
             rclpy.spin_once(node, timeout_sec=0.05)
         bridge.send_signal(signal.SIGINT)
         for pr in procs:

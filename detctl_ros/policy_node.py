@@ -32,7 +32,7 @@ from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNo
                                      checkpoint_problems)
 from detctl_ros.spin import init_with_stop_flag, make_executor, spin, wall_timer
 from detctl_ros.transition_msg import TransitionError, unpack_extras
-from sim_bridge.bridge import ANSWERS_LABEL
+from sim_bridge.bridge import ANSWERS_LABEL, STOP_LABEL
 
 # Reliable keep-last, as ros2_control's joint_state_broadcaster / forward controllers (docs/topics.md).
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
@@ -148,6 +148,7 @@ class PolicyNode(LifecycleNode):
         self._loader.start()
         self._cmd = Float64MultiArray()
         self._resend_cmd = Float64MultiArray()
+        self._stop_cmd = Float64MultiArray()
         self.resend_after = float(self.get_parameter('lockstep_resend').value)
         self.answer_t = 0.0         # monotonic time the newest stamp was answered (or last resent)
         self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
@@ -371,10 +372,21 @@ class PolicyNode(LifecycleNode):
         self.pub.publish(self._cmd)
         self.command_rate.tick()
 
-    def publish_zero(self, why):
-        if self.core is not None:
+    def publish_zero(self, why, stop=True):
+        """Zero effort; stop=True (deactivate, shutdown, signal) labels it as this policy's last command, so a
+        lockstep bridge that already has our answer to its current state notes it instead of refusing it."""
+        if self.core is None:
+            return
+        if stop:
+            effort = self.core.zero()
+            m = self._stop_cmd
+            m.layout.dim = [MultiArrayDimension(label=STOP_LABEL, size=effort.size, stride=effort.size)]
+            m.data = array.array('d', effort.tobytes())
+            self.pub.publish(m)
+            self.command_rate.tick()
+        else:
             self._publish(self.core.zero())
-            self.get_logger().info('zero effort published (%s)' % why)
+        self.get_logger().info('zero effort published (%s)' % why)
 
     def _reject(self, reason, detail, outcome=None):
         suppressed = self.counters.count(reason, time.monotonic())
@@ -398,7 +410,7 @@ class PolicyNode(LifecycleNode):
             self.watchdog_trips += 1
             self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
                                       % self.watchdog.timeout)
-            self.publish_zero('watchdog')
+            self.publish_zero('watchdog', stop=False)
 
     # ------------------------------------------------------------------------------------ hot reload
     def _allow_extras(self):

@@ -38,7 +38,7 @@ from std_srvs.srv import Trigger
 from detctl_ros import transition_msg
 from detctl_ros.spin import init_with_stop_flag, spin, wall_timer
 from sim_bridge import spec as S
-from sim_bridge.bridge import Bridge, Sim, Throttle, answered_stamp, episode_seed
+from sim_bridge.bridge import STOP_LABEL, Bridge, Sim, Throttle, answered_stamp, episode_seed
 from sim_bridge.flow import AckWindow
 
 # ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
@@ -161,6 +161,8 @@ class SimBridgeNode(Node):
         self.auto_reset = p('auto_reset')
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.throttle = Throttle(1.0)
+        self.announced_wait = False  # the start-up "waiting for the first command" line was logged
+        self.started_wall = 0.0       # monotonic time of the first state
         c = self.bridge.counters
         c.update(terminal_answers=0, discarded_answers=0, ack_holds=0, ack_expired=0, bad_acks=0)
         self.ack_hold_s = 0.0     # lockstep: wall time spent holding for slow consumers
@@ -331,7 +333,7 @@ class SimBridgeNode(Node):
     # ------------------------------------------------------------------------------------ episodes
     def start(self):
         self.bridge.start_episode()
-        self.started = True
+        self.started, self.started_wall = True, time.monotonic()
         self.publish_state()
         self.awaiting = True
 
@@ -361,7 +363,8 @@ class SimBridgeNode(Node):
             # anything that arrived while stepping was sent before the new state existed: a burst
             for m, _ in self._drain():
                 self.bridge.counters['commands_received'] += 1
-                self.reject('burst', m.data)
+                if not self._stop_noted(m):
+                    self.reject('burst', m.data)
         self.publish_state()
         self.publish_transition(tr)
         if tr['terminated'] or tr['truncated']:
@@ -395,6 +398,15 @@ class SimBridgeNode(Node):
                     return out
                 out.append(got)
 
+    def _stop_noted(self, msg):
+        """A policy's labelled stop command that answers no state here: logged (info) and counted, not refused."""
+        if not (msg.layout.dim and msg.layout.dim[0].label == STOP_LABEL):
+            return False
+        self.bridge.counters['stop_commands'] += 1
+        self.get_logger().info(f'a policy stopped (its zero-effort stop command came after its last answer): '
+                               f'holding at episode {self.bridge.episode} step {self.bridge.step_in_episode}')
+        return True
+
     def _stale(self, info):
         """Lockstep: was this command written before the current state was published? Then it cannot be
         an answer to it (a burst, or a late answer to an earlier state). DDS source timestamps and our
@@ -416,12 +428,13 @@ class SimBridgeNode(Node):
                 self.reject(reason, data)
                 return
             self.cmd_since_tick += 1
-            if self.cmd_since_tick > 1:
+            if self.cmd_since_tick > 1 and not self._stop_noted(msg):
                 self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
             self.held, self.held_wall = ctrl, time.monotonic()
             return
         if self._stale(info):
-            self.reject('burst', data)  # written before the current state existed: not its answer
+            if not self._stop_noted(msg):
+                self.reject('burst', data)  # written before the current state existed: not its answer
             return
         if msg.layout.dim and answered_stamp(msg.layout.dim[0].label) not in (None, self.bridge.stamp_ns):
             self.reject('stale_resend', data)  # a policy's resend for a state we already stepped past
@@ -429,7 +442,7 @@ class SimBridgeNode(Node):
         if not self.awaiting:
             if self.paused and self.held is not None:
                 self.reject('while_paused_extra', data)
-            else:
+            elif not self._stop_noted(msg):
                 self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', data)
             return
         ctrl, reason = self.bridge.check_command(data)
@@ -489,6 +502,15 @@ class SimBridgeNode(Node):
             return
         self.published_wall = now  # counted again (and warned, throttled) every lockstep_timeout of waiting
         c = self.bridge.counters
+        if c['commands_received'] == 0 and now - self.started_wall < self.FIRST_COMMAND_GRACE_S:
+            # start-up: a policy node takes seconds to import torch and load its actor; nothing timed out yet
+            if not self.announced_wait:
+                self.announced_wait = True
+                self.get_logger().info(
+                    f'lockstep: waiting for the first command on {self.sub_cmd.topic_name} '
+                    f'({self.sub_cmd.get_publisher_count()} publishers so far; the first state is republished every '
+                    f'{self.republish_period:g}s, timeouts count from {self.FIRST_COMMAND_GRACE_S:g}s on)')
+            return
         c['lockstep_timeouts'] += 1
         if self.ending is not None:
             # nobody answered the terminal/reset-pending state: go on without that answer
@@ -507,6 +529,7 @@ class SimBridgeNode(Node):
             self.pending_reset = True
             self.next_episode()
 
+    FIRST_COMMAND_GRACE_S = 10.0  # lockstep: the first state's wait is start-up, not a timeout, this long
     MAX_CATCHUP = 10  # realtime: steps run back to back when ticks come late, before the backlog is dropped
 
     def on_realtime_tick(self):

@@ -146,6 +146,10 @@ REJECT_REASONS = ('empty', 'wrong_length', 'non_finite', 'absurd_magnitude', 'be
 # carries no label (any forward_command_controller-style publisher works); a resend that arrives after the
 # bridge moved on must not be taken as the answer to the next state.
 ANSWERS_LABEL = 'answers_stamp_ns:'
+# A policy's last command as it stops (deactivated, shutting down): zero effort, labelled so. In lockstep it
+# usually comes after the policy already answered the current state; it is then noted, not refused as a burst
+# (the lockstep sim holds where it is either way).
+STOP_LABEL = 'stop'
 
 
 def answered_stamp(label: str):
@@ -181,7 +185,7 @@ class Bridge:
         self.zero_ctrl = amap.effort_to_ctrl(np.zeros(len(joints)))
         self.counters = {r: 0 for r in REJECT_REASONS}
         self.counters.update(commands_received=0, commands_applied=0, commands_clamped=0, steps=0,
-                             episodes=0, resets_during_episode=0, lockstep_timeouts=0, command_timeouts=0,
+                             episodes=0, resets_during_episode=0, lockstep_timeouts=0, command_timeouts=0, stop_commands=0,
                              republished=0, period_overruns=0, steps_dropped=0)
         self.episode = -1
         self.stamp_ns = 0

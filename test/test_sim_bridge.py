@@ -273,6 +273,50 @@ def test_parameters_declared_and_lockstep_timeout_truncates(start, ros):
     assert 'lockstep: no command for' in proc.output()
 
 
+def test_a_policys_stop_command_after_its_answer_is_noted_not_refused(start):
+    """policy_node labels its last zero effort 'stop'. Sent right behind the answer to a state it is no burst:
+    noted and counted (stop_commands); if the scheduler let the bridge publish the next state in between, it
+    is simply that state's answer. Either way nothing is refused and no state gets two commands."""
+    from sim_bridge.bridge import STOP_LABEL
+    proc, probe = start('/stp', env='InvertedPendulum-v5', seed=0)
+    stamp, _, _ = probe.wait_unanswered()
+    probe.answered.add(stamp)
+    probe.send([1.0])
+    probe.send([0.0], label=STOP_LABEL)
+    probe.spin_for(0.5)
+    k, noted = len(probe.transitions), probe.counter('stop_commands')
+    assert (k, noted) in ((1, 1), (2, 0)), (k, noted)
+    assert probe.counter('burst') == 0
+    if noted:
+        assert 'a policy stopped' in proc.output()
+        assert 'more than one effort command' not in proc.output()
+
+
+def test_lockstep_start_up_waits_for_the_first_command_without_counting_timeouts(ros, tmp_path):
+    """Before the first command (a policy still importing torch and loading its actor) the wait is logged once
+    as waiting, not as lockstep timeouts, for FIRST_COMMAND_GRACE_S; a policy silent beyond that is warned."""
+    import time
+    from detctl_ros.sim_bridge_node import SimBridgeNode
+    proc = BridgeProcess(tmp_path, '/wfp', env='InvertedPendulum-v5', seed=0, lockstep_timeout=0.3)
+    try:
+        end = time.time() + 30
+        while 'waiting for the first command' not in proc.output() and time.time() < end:
+            time.sleep(0.2)
+        t_wait = time.time()
+        probe = Probe(*ros, '/wfp')  # a publisher on the command topic that never answers
+        time.sleep(1.5)  # > 4 lockstep timeouts
+        out = proc.output()
+        assert out.count('waiting for the first command on /wfp/effort_controller/commands') == 1, out
+        assert 'no command for' not in out, out
+        probe.spin_until(lambda: 'lockstep: no command for' in proc.output(), SimBridgeNode.FIRST_COMMAND_GRACE_S + 5,
+                         'timeout warned after the grace')
+        assert time.time() - t_wait > SimBridgeNode.FIRST_COMMAND_GRACE_S - 2
+        assert probe.counter('lockstep_timeouts') >= 1
+        probe.destroy()
+    finally:
+        proc.stop()
+
+
 def test_start_paused_commands_before_first_state_and_pause_resume(start):
     proc, probe = start('/pau', env='InvertedPendulum-v5', seed=0, start_paused=True, wait=False)
     probe.spin_until(lambda: probe.pub.get_subscription_count() > 0 and probe.spec, 20, 'bridge up')
