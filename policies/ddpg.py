@@ -341,6 +341,12 @@ def train(cfg, on_step=None):
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
         env.unwrapped.np_random.bit_generator.state = _bytes_json(st['env_rng'])
         obs, _ = env.reset()
+    # a checkpoint without its replay (save_replay: false): refill learning_starts steps (current actor + noise)
+    # before updating again, instead of regressing onto a handful of fresh transitions
+    refill = min(cfg['learning_starts'], buffer.capacity) if cfg.get('resume') and len(buffer) == 0 else 0
+    if refill:
+        print('[detctl] %s holds no replay: refilling it with %d steps of the current actor (with exploration '
+              'noise) before the next update' % (cfg['resume'], refill), file=sys.stderr)
 
     logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
                        progress=cfg.get('progress', True), start_step=step, start_updates=agent.critic_updates,
@@ -379,7 +385,8 @@ def train(cfg, on_step=None):
         ep_len += 1
         step += 1
 
-        if step > cfg['learning_starts'] and step % cfg['train_every'] == 0:
+        if (step > cfg['learning_starts'] and len(buffer) >= refill
+                and step % cfg['train_every'] == 0):
             for _ in range(cfg['gradient_steps']):
                 agent.update(buffer.sample(cfg['batch_size']))
             if agent.critic_updates % cfg['log_every'] < cfg['gradient_steps']:

@@ -76,3 +76,47 @@ def test_resumed_run_hides_the_interrupted_tensorboard_events_past_its_checkpoin
     events = acc.Scalars('train/critic_loss')
     assert [e.step for e in events] == list(range(10, 110, 10))
     assert [e.value for e in events] == [1.0] * 5 + [2.0] * 5
+
+
+def _updates_after(path):
+    return json.load(open(os.path.join(path, 'manifest.json')))
+
+
+def test_resume_without_replay_refills_before_updating(tmp_path, capsys):
+    """save_replay: false leaves the buffer empty on resume: learning_starts steps of the current actor come
+    first (no update on a handful of fresh transitions, no sampling from an empty buffer)."""
+    tmp = str(tmp_path)
+    cfg = _cfg(tmp, 'a', 900)
+    cfg['save_replay'] = False
+    ddpg.train(cfg)
+    latest = os.path.join(tmp, 'a', 'checkpoints', 'latest')
+    m = _updates_after(latest)
+    assert 'replay.npz' not in m['files'] and 600 <= m['env_steps'] < 900
+    cfg = _cfg(tmp, 'b', 1200, resume=latest)
+    cfg['save_replay'] = False
+    final = ddpg.train(cfg)
+    assert 'holds no replay: refilling it with 300 steps' in capsys.readouterr().err
+    f = _updates_after(final)
+    # updates resume once 300 transitions are back: one per step from there (train_every 1)
+    assert f['updates'] - m['updates'] == 1200 - m['env_steps'] - 299, (f['updates'], m['updates'])
+
+
+def test_dqn_resume_without_replay_refills_before_updating(tmp_path, capsys):
+    from policies import dqn
+
+    def cfg(name, total, resume=None):
+        c = load_config('dqn', 'CartPole-v1', sets=['learning_starts=200', 'batch_size=16', 'train_every=1',
+                                                    'gradient_steps=1',
+                                                    'eval_every=0', 'eval_episodes=0', 'checkpoint_every=300',
+                                                    'tensorboard=false', 'save_replay=false'])
+        c.update(total_steps=total, run_dir=os.path.join(str(tmp_path), name), resume=resume, progress=False,
+                 command='test')
+        return c
+    dqn.train(cfg('a', 700))
+    latest = os.path.join(str(tmp_path), 'a', 'checkpoints', 'latest')
+    m = _updates_after(latest)
+    assert 'replay.npz' not in m['files']
+    final = dqn.train(cfg('b', m['env_steps'] + 500, resume=latest))
+    assert 'holds no replay: refilling it with 200 steps' in capsys.readouterr().out
+    f = _updates_after(final)
+    assert f['updates'] - m['updates'] == 500 - 200 + 1, (f['updates'], m['updates'])
