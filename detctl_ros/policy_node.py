@@ -367,9 +367,11 @@ class PolicyNode(LifecycleNode):
         self.answer_t = time.monotonic()
         self.latency.add(time.perf_counter() - t0)
 
-    def _publish(self, effort):
-        self._cmd.data = array.array('d', effort.tobytes())
-        self.pub.publish(self._cmd)
+    def _publish(self, effort, msg=None):
+        if msg is None:
+            msg = self._cmd
+        msg.data = array.array('d', effort.tobytes())
+        self.pub.publish(msg)
         self.command_rate.tick()
 
     def publish_zero(self, why, stop=True):
@@ -377,15 +379,11 @@ class PolicyNode(LifecycleNode):
         lockstep bridge that already has our answer to its current state notes it instead of refusing it."""
         if self.core is None:
             return
+        effort, msg = self.core.zero(), None
         if stop:
-            effort = self.core.zero()
-            m = self._stop_cmd
-            m.layout.dim = [MultiArrayDimension(label=STOP_LABEL, size=effort.size, stride=effort.size)]
-            m.data = array.array('d', effort.tobytes())
-            self.pub.publish(m)
-            self.command_rate.tick()
-        else:
-            self._publish(self.core.zero())
+            msg = self._stop_cmd
+            msg.layout.dim = [MultiArrayDimension(label=STOP_LABEL, size=effort.size, stride=effort.size)]
+        self._publish(effort, msg)
         self.get_logger().info('zero effort published (%s)' % why)
 
     def _reject(self, reason, detail, outcome=None):

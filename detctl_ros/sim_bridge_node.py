@@ -363,8 +363,7 @@ class SimBridgeNode(Node):
             # anything that arrived while stepping was sent before the new state existed: a burst
             for m, _ in self._drain():
                 self.bridge.counters['commands_received'] += 1
-                if not self._stop_noted(m):
-                    self.reject('burst', m.data)
+                self.reject('burst', m)
         self.publish_state()
         self.publish_transition(tr)
         if tr['terminated'] or tr['truncated']:
@@ -379,7 +378,14 @@ class SimBridgeNode(Node):
             self.awaiting = True
 
     # ------------------------------------------------------------------------------------ commands
-    def reject(self, reason, data):
+    def reject(self, reason, msg):
+        data = msg.data
+        if reason in ('burst', 'episode_over') and msg.layout.dim and msg.layout.dim[0].label == STOP_LABEL:
+            # a policy's labelled stop after its last answer: the lockstep sim holds either way; noted, not refused
+            self.bridge.counters['stop_commands'] += 1
+            self.get_logger().info(f'a policy stopped (its zero-effort stop command came after its last answer): '
+                                   f'holding at episode {self.bridge.episode} step {self.bridge.step_in_episode}')
+            return
         self.bridge.counters[reason] += 1
         if self.throttle.ready(reason):
             more = self.throttle.take_suppressed(reason)
@@ -398,15 +404,6 @@ class SimBridgeNode(Node):
                     return out
                 out.append(got)
 
-    def _stop_noted(self, msg):
-        """A policy's labelled stop command that answers no state here: logged (info) and counted, not refused."""
-        if not (msg.layout.dim and msg.layout.dim[0].label == STOP_LABEL):
-            return False
-        self.bridge.counters['stop_commands'] += 1
-        self.get_logger().info(f'a policy stopped (its zero-effort stop command came after its last answer): '
-                               f'holding at episode {self.bridge.episode} step {self.bridge.step_in_episode}')
-        return True
-
     def _stale(self, info):
         """Lockstep: was this command written before the current state was published? Then it cannot be
         an answer to it (a burst, or a late answer to an earlier state). DDS source timestamps and our
@@ -420,34 +417,33 @@ class SimBridgeNode(Node):
         self.bridge.counters['commands_received'] += 1
         data = msg.data
         if not self.started:
-            self.reject('before_first_state', data)
+            self.reject('before_first_state', msg)
             return
         if self.mode == 'realtime':
             ctrl, reason = self.bridge.check_command(data)
             if reason:
-                self.reject(reason, data)
+                self.reject(reason, msg)
                 return
             self.cmd_since_tick += 1
-            if self.cmd_since_tick > 1 and not self._stop_noted(msg):
-                self.reject('burst', data)  # latest still wins (zero-order hold of the newest)
+            if self.cmd_since_tick > 1:
+                self.reject('burst', msg)  # latest still wins (zero-order hold of the newest)
             self.held, self.held_wall = ctrl, time.monotonic()
             return
         if self._stale(info):
-            if not self._stop_noted(msg):
-                self.reject('burst', data)  # written before the current state existed: not its answer
+            self.reject('burst', msg)  # written before the current state existed: not its answer
             return
         if msg.layout.dim and answered_stamp(msg.layout.dim[0].label) not in (None, self.bridge.stamp_ns):
-            self.reject('stale_resend', data)  # a policy's resend for a state we already stepped past
+            self.reject('stale_resend', msg)  # a policy's resend for a state we already stepped past
             return
         if not self.awaiting:
             if self.paused and self.held is not None:
-                self.reject('while_paused_extra', data)
-            elif not self._stop_noted(msg):
-                self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', data)
+                self.reject('while_paused_extra', msg)
+            else:
+                self.reject('episode_over' if self.bridge.done and self.ending is None else 'burst', msg)
             return
         ctrl, reason = self.bridge.check_command(data)
         if reason:
-            self.reject(reason, data)  # keep waiting for a good answer to this state
+            self.reject(reason, msg)  # keep waiting for a good answer to this state
             return
         if self.paused:
             self.held, self.awaiting = ctrl, False  # applied on resume

@@ -243,14 +243,15 @@ def train(cfg):
     if cfg['loss'] not in ('huber', 'mse'):
         raise ConfigError('loss must be "huber" or "mse", got %r' % cfg['loss'])
     epsilon_at(cfg, 0, 0)  # validates the schedule before any env is built
-    if not isinstance(cfg.get('n_step', 1), int) or cfg.get('n_step', 1) < 1:
-        raise ConfigError('n_step must be an integer >= 1, got %r' % (cfg.get('n_step', 1),))
+    n_step = cfg.get('n_step', 1)  # checkpoints from before n_step existed lack the key
+    if not isinstance(n_step, int) or n_step < 1:
+        raise ConfigError('n_step must be an integer >= 1, got %r' % (n_step,))
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
     kind = obs_kind(cfg)
-    if cfg.get('n_step', 1) > 1 and kind != 'pixels':
+    if n_step > 1 and kind != 'pixels':
         raise ConfigError('n_step %d: n-step returns are implemented in the frame replay only (Atari pixels); '
-                          'use n_step: 1 for %s observations' % (cfg.get('n_step', 1), kind))
+                          'use n_step: 1 for %s observations' % (n_step, kind))
     prep = atari.default_preprocessing(cfg['env_id'], cfg)
     env = make_train_env(cfg, prep)
     eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
@@ -264,7 +265,7 @@ def train(cfg):
     capacity = int(cfg['buffer_size'])  # np.zeros commits pages lazily: a short run touches only what it uses
     if kind == 'pixels':
         replay = FrameReplay(capacity, frame_shape=env.observation_space.shape[1:],
-                             stack=env.observation_space.shape[0], seed=seed + 1, n_step=cfg.get('n_step', 1),
+                             stack=env.observation_space.shape[0], seed=seed + 1, n_step=n_step,
                              gamma=cfg['gamma'])
     else:
         obs_dim = int(np.prod(env.observation_space.shape))

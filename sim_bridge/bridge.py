@@ -185,8 +185,8 @@ class Bridge:
         self.zero_ctrl = amap.effort_to_ctrl(np.zeros(len(joints)))
         self.counters = {r: 0 for r in REJECT_REASONS}
         self.counters.update(commands_received=0, commands_applied=0, commands_clamped=0, steps=0,
-                             episodes=0, resets_during_episode=0, lockstep_timeouts=0, command_timeouts=0, stop_commands=0,
-                             republished=0, period_overruns=0, steps_dropped=0)
+                             episodes=0, resets_during_episode=0, lockstep_timeouts=0, command_timeouts=0,
+                             stop_commands=0, republished=0, period_overruns=0, steps_dropped=0)
         self.episode = -1
         self.stamp_ns = 0
         self.index = 0  # transitions published so far (all episodes): gap detection for consumers
