@@ -6,6 +6,7 @@
 # early once a periodic 5-game evaluation (epsilon 0.05) reaches 19. Resumable like results/train.sh (rerun
 # to continue; without the replay in its checkpoints a resume refills the buffer from 10k fresh steps).
 # Usage: nohup results/pong_nstep.sh >> runs/results/pong_nstep.log 2>&1 &
+# Longer: results/pong_nstep.sh --set total_steps=1000000   (continues a finished run from its final state)
 # Then:  .venv/bin/detctl eval runs/results/PongNoFrameskip-v4/dddqn-n3-s0/final --episodes 10
 set -eu
 cd "$(dirname "$0")/.."
@@ -13,4 +14,4 @@ RUN_NAME=dddqn-n3-s0 exec results/train.sh dddqn PongNoFrameskip-v4 0 \
   --set total_steps=500000 --set eps_fraction=0.2 --set learning_starts=10000 \
   --set n_step=3 --set batch_size=64 --set train_every=4 --set amp_bf16=true --set threads=2 \
   --set eval_every=50000 --set eval_episodes=5 --set stop_return=19 --set checkpoint_every=25000 \
-  --set tensorboard=false
+  --set tensorboard=false "$@"
