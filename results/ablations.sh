@@ -27,6 +27,6 @@ run ddpg-seed-wd0.0002-s0 ddpg HalfCheetah-v5 --config seed --set critic_weight_
 run ddpg-seed-wd0.001-s0 ddpg HalfCheetah-v5 --config seed --set critic_weight_decay=0.001
 # Section 5: A3C on Hopper, same budget
 run a3c-s0 a3c Hopper-v5
-# Table 5 (Humanoid): the same pair with the seed's Humanoid profile (full 376-dim observation)
+# Table 5 (Humanoid): the same pair with the seed's Humanoid profile (full 348-value observation)
 run ddpg-seed-plain-s0 ddpg Humanoid-v5 --config seed --set policy_delay=1 --set target_smoothing=false
 run ddpg-seed-delayed-smooth-s0 ddpg Humanoid-v5 --config seed
