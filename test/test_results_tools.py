@@ -1,4 +1,5 @@
-"""results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes."""
+"""results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes; results/train.sh:
+which checkpoint a rerun resumes from."""
 import os
 import sys
 
@@ -25,3 +26,43 @@ def test_rows_without_a_step_or_wall_are_skipped(tmp_path):
     (tmp_path / 'episodes.csv').write_text('step,return,length,wall_s\n10,1.0,10,1.5\n,,,\n20,2.0,10,3.0\n')
     rows = wallclock.read_rows(str(tmp_path))
     assert wallclock.processes(rows) == [(10.0, 20.0, 3.0)]
+
+
+def _train_sh(tmp_path, checkpoints):
+    """Runs a copy of results/train.sh in tmp_path with a .venv/bin/detctl that prints its arguments, after
+    writing the given {checkpoint dir (relative to the run): env step} checkpoints."""
+    import shutil
+    import subprocess
+    (tmp_path / 'results').mkdir()
+    shutil.copy(os.path.join(ROOT, 'results', 'train.sh'), tmp_path / 'results' / 'train.sh')
+    fake = tmp_path / '.venv' / 'bin' / 'detctl'
+    fake.parent.mkdir(parents=True)
+    fake.write_text('#!/bin/sh\necho "$@"\n')
+    fake.chmod(0o755)
+    run = tmp_path / 'runs' / 'results' / 'Hopper-v5' / 'td3-s0'
+    for d, step in checkpoints.items():
+        (run / d).mkdir(parents=True)
+        (run / d / 'manifest.json').write_text('{}')
+        (run / d / 'train_state.json').write_text('{"step": %d, "episode": 3, "optim": {"steps": {"0": 9}}}' % step)
+    out = subprocess.run(['bash', str(tmp_path / 'results' / 'train.sh'), 'td3', 'Hopper-v5', '0',
+                          '--set', 'total_steps=2000000'], capture_output=True, text=True, check=True).stdout
+    return out.split()
+
+
+def test_train_sh_resumes_from_the_newer_of_latest_and_final(tmp_path):
+    args = _train_sh(tmp_path, {'checkpoints/latest': 990000, 'final': 1000000})
+    assert args[args.index('--resume') + 1] == 'runs/results/Hopper-v5/td3-s0/final'
+    assert 'total_steps=2000000' in args and '--env' not in args
+
+
+def test_train_sh_prefers_latest_when_it_is_newer_or_final_is_absent(tmp_path):
+    args = _train_sh(tmp_path, {'checkpoints/latest': 1200000, 'final': 1000000})
+    assert args[args.index('--resume') + 1] == 'runs/results/Hopper-v5/td3-s0/checkpoints/latest'
+    (tmp_path / 'again').mkdir()
+    args = _train_sh(tmp_path / 'again', {'checkpoints/latest': 50000})
+    assert args[args.index('--resume') + 1] == 'runs/results/Hopper-v5/td3-s0/checkpoints/latest'
+
+
+def test_train_sh_starts_fresh_without_checkpoints(tmp_path):
+    args = _train_sh(tmp_path, {})
+    assert '--resume' not in args and args[args.index('--env') + 1] == 'Hopper-v5'
