@@ -11,20 +11,22 @@ cd "$(dirname "$0")/.."
 algo=$1 env=$2 seed=$3; shift 3
 run=runs/results/$env/${RUN_NAME:-$algo-s$seed}      # RUN_NAME=...: several variants of one algo/env/seed
 args=(--algo "$algo" --seed "$seed" --run-dir "$run" --no-progress --set checkpoint_every=10000 "$@")
-# Resume from the newer of the last periodic checkpoint and a finished run's final state (a finished run is
-# extended by rerunning with a larger --set total_steps=...).
-step_of() {  # a checkpoint's env step, -1 when there is none
-  local s=""
-  if [ -f "$1/manifest.json" ] && [ -f "$1/train_state.json" ]; then
-    s=$(sed -n 's/.*"step": *\([0-9][0-9]*\).*/\1/p' "$1/train_state.json" | head -1)
-  fi
-  echo "${s:--1}"
-}
-latest=$run/checkpoints/latest
-if [ "$(step_of "$run/final")" -gt "$(step_of "$latest")" ]; then
-  latest=$run/final
-fi
-if [ -f "$latest/manifest.json" ]; then
+# Resume from the newer of the last periodic checkpoint and a finished run's final state, by their manifests'
+# env_steps (a finished run is extended by rerunning with a larger --set total_steps=...).
+latest=$(.venv/bin/python -c '
+import json, os, sys
+def env_steps(d):
+    try:
+        with open(os.path.join(d, "manifest.json")) as f:
+            m = json.load(f)
+    except (OSError, ValueError):
+        return -1
+    return m.get("env_steps", -1) if isinstance(m, dict) and m.get("resumable") else -1
+found = [d for d in (os.path.join(sys.argv[1], "checkpoints", "latest"), os.path.join(sys.argv[1], "final"))
+         if env_steps(d) >= 0]
+print(max(found, key=env_steps) if found else "")
+' "$run")
+if [ -n "$latest" ]; then
   exec .venv/bin/detctl train "${args[@]}" --resume "$latest"
 else
   exec .venv/bin/detctl train "${args[@]}" --env "$env"

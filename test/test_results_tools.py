@@ -39,11 +39,12 @@ def _train_sh(tmp_path, checkpoints):
     fake.parent.mkdir(parents=True)
     fake.write_text('#!/bin/sh\necho "$@"\n')
     fake.chmod(0o755)
+    (fake.parent / 'python').symlink_to(sys.executable)  # train.sh reads the manifests with the venv's python
     run = tmp_path / 'runs' / 'results' / 'Hopper-v5' / 'td3-s0'
     for d, step in checkpoints.items():
         (run / d).mkdir(parents=True)
-        (run / d / 'manifest.json').write_text('{}')
-        (run / d / 'train_state.json').write_text('{"step": %d, "episode": 3, "optim": {"steps": {"0": 9}}}' % step)
+        (run / d / 'manifest.json').write_text('{"format": 1, "env_steps": %d, "resumable": true, "eval": {"step": 5}}'
+                                               % step)
     out = subprocess.run(['bash', str(tmp_path / 'results' / 'train.sh'), 'td3', 'Hopper-v5', '0',
                           '--set', 'total_steps=2000000'], capture_output=True, text=True, check=True).stdout
     return out.split()
