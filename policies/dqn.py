@@ -274,7 +274,7 @@ def train(cfg):
             capacity, obs_dim, replay.obs.dtype, sum(getattr(replay, k).nbytes for k in replay.FIELDS) / 2 ** 20))
     counters = {'step': 0, 'episode': 0, 'games': 0}
     filled = 0  # transitions written since the replay was created or restored
-    refill = 0  # a resume without replay: updates wait until this many transitions are written again
+    min_filled = cfg['batch_size']  # transitions written before updates start (more after a resume without replay)
     wall0 = 0.0
     obs, _ = env.reset(seed=seed)
 
@@ -298,9 +298,9 @@ def train(cfg):
         print('[dqn] resumed %s at step %d (%d games, %d updates, replay %d)' % (
             cfg['resume'], counters['step'], counters['games'], agent.updates, filled))
         if not filled:  # a checkpoint without its replay: refill learning_starts steps before updating again
-            refill = int(cfg['learning_starts'])
+            min_filled = max(min_filled, int(cfg['learning_starts']))
             print('[dqn] the checkpoint holds no replay: refilling it with %d steps of the current policy '
-                  '(epsilon-greedy) before the next update' % refill)
+                  '(epsilon-greedy) before the next update' % int(cfg['learning_starts']))
     if kind == 'pixels':
         replay.start_episode(obs)
 
@@ -331,8 +331,7 @@ def train(cfg):
         counters['step'] = step = step + 1
 
         # Learn: `gradient_steps` updates every `train_every` env steps; copy the target every C steps.
-        if (step > cfg['learning_starts'] and filled >= max(cfg['batch_size'], refill)
-                and step % cfg['train_every'] == 0):
+        if step > cfg['learning_starts'] and filled >= min_filled and step % cfg['train_every'] == 0:
             for _ in range(cfg['gradient_steps']):
                 agent.update(replay.sample(cfg['batch_size']))
             if agent.updates % cfg['log_every'] < cfg['gradient_steps']:
