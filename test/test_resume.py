@@ -6,7 +6,7 @@ import shutil
 import torch
 
 from policies import ddpg
-from policies.checkpoint import load_checkpoint
+from policies.checkpoint import load_checkpoint, load_manifest
 from policies.config import load_config
 
 
@@ -22,7 +22,7 @@ def test_resume_continues_as_if_never_stopped(tmp_path):
     tmp = str(tmp_path)
     final_a = ddpg.train(_cfg(tmp, 'a', 1500))
     latest = os.path.join(tmp, 'a', 'checkpoints', 'latest')
-    m = json.load(open(os.path.join(latest, 'manifest.json')))
+    m = load_manifest(latest)
     assert 1200 <= m['env_steps'] < 1500, m['env_steps']
     assert 'replay.npz' in m['files'] and 'train_state.safetensors' in m['files']
     snap = os.path.join(tmp, 'snap')
@@ -78,10 +78,6 @@ def test_resumed_run_hides_the_interrupted_tensorboard_events_past_its_checkpoin
     assert [e.value for e in events] == [1.0] * 5 + [2.0] * 5
 
 
-def _updates_after(path):
-    return json.load(open(os.path.join(path, 'manifest.json')))
-
-
 def test_resume_without_replay_refills_before_updating(tmp_path, capsys):
     """save_replay: false leaves the buffer empty on resume: learning_starts steps of the current actor come
     first (no update on a handful of fresh transitions, no sampling from an empty buffer)."""
@@ -90,13 +86,13 @@ def test_resume_without_replay_refills_before_updating(tmp_path, capsys):
     cfg['save_replay'] = False
     ddpg.train(cfg)
     latest = os.path.join(tmp, 'a', 'checkpoints', 'latest')
-    m = _updates_after(latest)
+    m = load_manifest(latest)
     assert 'replay.npz' not in m['files'] and 600 <= m['env_steps'] < 900
     cfg = _cfg(tmp, 'b', 1200, resume=latest)
     cfg['save_replay'] = False
     final = ddpg.train(cfg)
     assert 'holds no replay: refilling it with 300 steps' in capsys.readouterr().err
-    f = _updates_after(final)
+    f = load_manifest(final)
     # updates resume once 300 transitions are back: one per step from there (train_every 1)
     assert f['updates'] - m['updates'] == 1200 - m['env_steps'] - 299, (f['updates'], m['updates'])
 
@@ -114,9 +110,9 @@ def test_dqn_resume_without_replay_refills_before_updating(tmp_path, capsys):
         return c
     dqn.train(cfg('a', 700))
     latest = os.path.join(str(tmp_path), 'a', 'checkpoints', 'latest')
-    m = _updates_after(latest)
+    m = load_manifest(latest)
     assert 'replay.npz' not in m['files']
     final = dqn.train(cfg('b', m['env_steps'] + 500, resume=latest))
     assert 'holds no replay: refilling it with 200 steps' in capsys.readouterr().out
-    f = _updates_after(final)
+    f = load_manifest(final)
     assert f['updates'] - m['updates'] == 500 - 200 + 1, (f['updates'], m['updates'])
