@@ -34,3 +34,19 @@ def set_training_threads(threads):
     with flush_denormals():
         torch.set_num_threads(int(threads))
         torch.ones(1 << 17).mul_(2.0)   # a parallel region: starts the intra-op threads now
+
+
+def float_platform():
+    """'<cpu vendor>/<SIMD level torch dispatches to>', e.g. 'GenuineIntel/AVX512', 'AuthenticAMD/AVX2'.
+
+    Why: the same actor on the same seed replays bit for bit only where the matmul kernels (chosen by vendor
+    and instruction set) round alike; one ulp of difference in an action grows, through the simulator's
+    chaos, into a different episode. Exact replays are therefore recorded, and checked, per platform."""
+    import platform
+    vendor = ''
+    try:
+        with open('/proc/cpuinfo') as f:
+            vendor = next((line.split(':', 1)[1].strip() for line in f if line.startswith('vendor_id')), '')
+    except OSError:
+        pass
+    return '%s/%s' % (vendor or platform.processor() or platform.machine(), torch.backends.cpu.get_cpu_capability())

@@ -30,3 +30,22 @@ def add_parser(sub):
 def run(args):
     print(ship_actor(args.checkpoint, args.out))
     return 0
+
+
+def check_replay(verification, first_return, platform):
+    """A shipped actor's first offline episode today against its verification.json
+    (results/evaluate_actors.py) -> (ok, message).
+
+    Where the record holds an exact replay for this float platform (policies.cpu.float_platform) the return
+    must equal it bit for bit. Elsewhere other rounding plays a different, equally good episode, so it must
+    lie in the verified episodes' band, mean +- max(5 std, 5 % of |mean|): a drifted actor or env falls
+    far outside it."""
+    replays = verification.get('replays') or {}
+    if platform in replays:
+        want = replays[platform]
+        return first_return == want, 'exact replay on %s: got %r, recorded %r' % (platform, first_return, want)
+    off = verification['offline']
+    band = max(5 * off['std'], 0.05 * abs(off['mean']))
+    ok = abs(first_return - off['mean']) <= band
+    return ok, ('no exact replay recorded for %s (recorded: %s): got %r, band %.1f +- %.1f'
+                % (platform, ', '.join(sorted(replays)) or 'none', first_return, off['mean'], band))

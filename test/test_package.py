@@ -9,6 +9,9 @@ import zipfile
 
 import pytest
 
+from policies.cpu import float_platform
+from policies.ship import check_replay
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXES = ('detctl', 'sim_bridge', 'policy_node', 'sim_policy', 'trainer_node')
 
@@ -83,4 +86,5 @@ def test_colcon_build_puts_executables_where_ros2_run_looks(tmp_path):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out['checkpoint'] == str(install / 'share' / 'detctl_ros' / 'actors' / 'Hopper-v5')
-    assert out['returns'] == ver['offline']['returns'][:1]
+    ok, how = check_replay(ver, out['returns'][0], float_platform())
+    assert ok and len(out['returns']) == 1, how

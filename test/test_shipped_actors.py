@@ -1,5 +1,6 @@
 """Every shipped actor (results/actors/<env>/) loads as `detctl eval` loads it, replays its verified offline
-episode bit for bit, and its recorded deployment over topics matched `detctl eval` exactly.
+episode bit for bit (on a float platform the record has a replay for; elsewhere inside the verified band,
+policies.ship.check_replay), and its recorded deployment over topics matched `detctl eval` exactly.
 
 The topic-level run itself is `results/evaluate_actors.py` (and `make demo`); here its record is checked and
 the offline half is re-run, so an actor whose weights, manifest or env drifted from what was verified fails.
@@ -12,7 +13,9 @@ import pytest
 
 from policies import ddpg
 from policies.actor import load_actor
+from policies.cpu import float_platform
 from policies.evaluate import evaluate
+from policies.ship import check_replay
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHIPPED = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(ROOT, 'results', 'actors', '*', 'manifest.json')))
@@ -33,10 +36,29 @@ def test_shipped_actor_replays_its_verified_episode(actor_dir):
     assert topics['returncode'] == 0
     episodes = [line.split() for line in topics['report'] if line[:1].isdigit()]
     assert episodes and all(e[-1] == 'exact' for e in episodes), topics['report']
-    # and the offline evaluation's first episode replays bit for bit today
+    # and the offline evaluation's first episode replays today
     env = ddpg.make_eval_env(manifest)
     try:
         returns = evaluate(load_actor(actor_dir), env, 1, seed=verified['offline']['seed'])
     finally:
         env.close()
-    assert returns[0] == verified['offline']['returns'][0]
+    ok, how = check_replay(verified, returns[0], float_platform())
+    assert ok, how
+
+
+RECORD = {'offline': {'mean': 3469.7, 'std': 8.3, 'returns': [3466.87]}, 'replays': {'GenuineIntel/AVX512': 3466.87}}
+
+
+def test_check_replay_is_exact_on_a_recorded_platform():
+    assert check_replay(RECORD, 3466.87, 'GenuineIntel/AVX512')[0]
+    ok, how = check_replay(RECORD, 3466.8700000001, 'GenuineIntel/AVX512')
+    assert not ok and 'exact' in how
+
+
+def test_check_replay_elsewhere_accepts_the_band_only():
+    # band: max(5 * 8.3, 5 % of 3469.7) = 173.5
+    assert check_replay(RECORD, 3469.42, 'AuthenticAMD/AVX2')[0]
+    assert check_replay(RECORD, 3300.0, 'AuthenticAMD/AVX2')[0]
+    ok, how = check_replay(RECORD, 3200.0, 'AuthenticAMD/AVX2')
+    assert not ok and 'no exact replay recorded for AuthenticAMD/AVX2' in how and 'GenuineIntel/AVX512' in how
+    assert not check_replay(dict(RECORD, replays={}), 9.0, 'GenuineIntel/AVX512')[0]
