@@ -83,8 +83,12 @@ def cmd_train(args):
         run_dir = os.path.join('runs', env, '%s-s%d-%s' % (args.algo, cfg['seed'], time.strftime('%Y%m%d-%H%M%S')))
     cfg = merge(cfg, {'run_dir': run_dir, 'resume': args.resume, 'command': ' '.join(sys.argv),
                       'progress': not args.no_progress})
-    final = algo_module(args.algo).train(cfg)
+    from policies import stop_signal
+    with stop_signal.stop_at_episode_end_on_signals():
+        final = algo_module(args.algo).train(cfg)
     print(final)
+    if stop_signal.requested() and os.path.basename(final) == 'latest':
+        return 128 + stop_signal.requested()   # stopped early, resumable: 128 + signal, as a shell reports it
     return 0
 
 

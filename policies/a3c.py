@@ -13,6 +13,7 @@ deterministically: argmax of the logits, or the Gaussian mean (clipped to the ac
 import json
 import os
 import queue as queue_mod
+import signal
 import time
 
 import gymnasium as gym
@@ -22,6 +23,7 @@ import torch.multiprocessing as mp
 
 from policies import atari
 from policies import checkpoint as ckpt
+from policies import stop_signal
 from policies.cpu import flush_denormals
 from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.dqn import make_eval_env as _dqn_eval_env, make_train_env, obs_kind, observation_spec
@@ -129,6 +131,10 @@ def load_policy(path):
 # ---- the worker: rollout, n-step returns, loss, shared-optimiser step ----
 
 def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
+    # the main process decides when to stop (on `stop`); a forked worker must not inherit its graceful handler,
+    # or the terminate() of a stuck worker would be swallowed. Ctrl-C reaches the whole process group.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     torch.set_num_threads(1)
     seed = int(cfg['seed']) + 1000 * (rank + 1)
     torch.manual_seed(seed)
@@ -286,6 +292,8 @@ def train(cfg):
                 pass
             step = global_step.value
             logger.progress(step, updates.value)
+            if stop_signal.requested() is not None:
+                break
             if next_eval is not None and step >= next_eval:
                 next_eval += cfg['eval_every']
                 last_eval, rets, snapshot = _evaluate(shared, cfg, eval_env, step)
@@ -315,6 +323,11 @@ def train(cfg):
         raise RuntimeError('a3c: %d worker(s) failed (exit codes %s)' % (len(bad), bad))
     step = global_step.value
     wall = time.time() - t_start
+    if stop_signal.requested() is not None and solved is None:
+        save(latest, shared, opt, spec, cfg, prep, env, step, games, last_eval, wall_s=logger.wall())
+        logger.close()
+        print('[detctl] stopped at step %d; continue with --resume %s' % (step, latest))
+        return latest
     if solved is not None:  # the final checkpoint is exactly the evaluated weights (and their step count)
         shared.load_state_dict(solved.state_dict())
         final_eval = last_eval

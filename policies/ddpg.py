@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
 from policies import checkpoint as ckpt
+from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
 from policies.cpu import flush_denormals, set_training_threads
@@ -312,7 +313,8 @@ def train(cfg, on_step=None):
     """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact.
 
     `pause_at` > 0: stop at the first episode end at or after that env step, leaving a resumable
-    checkpoints/latest (and no final eval), so long runs can share a machine in chunks.
+    checkpoints/latest (and no final eval), so long runs can share a machine in chunks; a SIGTERM/SIGINT
+    under policies.stop_signal (as `detctl train` runs it) stops the same way.
     `on_step(step, agent)`, if given, is called after every env step (benchmarks time the loop with it)."""
     set_training_threads(cfg.get('threads', 1))
     seed = int(cfg['seed'])
@@ -399,14 +401,15 @@ def train(cfg, on_step=None):
             episode += 1
             logger.episode(step, ep_ret, ep_len)
             ep_ret, ep_len = 0.0, 0
-            pause = 0 < int(cfg.get('pause_at') or 0) <= step
+            pause = 0 < int(cfg.get('pause_at') or 0) <= step or stop_signal.requested() is not None
             if want_ckpt or pause:
                 save(latest, agent, cfg, spec, step, episode, np_rng, env,
                      buffer if cfg['save_replay'] else None, last_eval, wall_s=logger.wall())
                 want_ckpt = False
             if pause:
                 logger.close()
-                print('[detctl] paused at step %d; continue with --resume %s' % (step, latest))
+                print('[detctl] %s at step %d; continue with --resume %s' % (
+                    'stopped' if stop_signal.requested() else 'paused', step, latest))
                 return latest
             obs, _ = env.reset()
         logger.progress(step, agent.critic_updates)

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 
 from policies import atari
 from policies import checkpoint as ckpt
+from policies import stop_signal
 from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.buffers import ReplayBuffer
 from policies.config import ConfigError
@@ -354,10 +355,16 @@ def train(cfg):
             eps = epsilon_at(cfg, step, counters['games'])
         if terminated or truncated:
             counters['episode'] += 1
-            if want_ckpt and 'episode' in info:
+            game_over = 'episode' in info
+            stop = game_over and stop_signal.requested() is not None
+            if game_over and (want_ckpt or stop):
                 save(latest, agent, cfg, prep, env, counters, np_rng, replay if save_replay else None, last_eval,
                      wall_s=logger.wall())
                 want_ckpt = False
+            if stop:
+                logger.close()
+                print('[detctl] stopped at step %d; continue with --resume %s' % (step, latest))
+                return latest
             obs, _ = env.reset()
             if kind == 'pixels':
                 replay.start_episode(obs)

@@ -1,0 +1,43 @@
+"""Stop a training run cleanly on SIGTERM or SIGINT (`kill`, Ctrl-C, a container or service stop).
+
+The first signal asks the training loop to stop at its next episode end, where a checkpoint resumes exactly,
+and to write checkpoints/latest there: nothing trained so far is lost. A second signal stops at once (losing
+only the steps since the last periodic checkpoint). A SIGINT that the parent set to be ignored (a `nohup ... &`
+job) stays ignored."""
+import contextlib
+import signal
+import sys
+import threading
+
+_received = []
+
+
+def requested():
+    """The number of the signal that asked this run to stop, or None."""
+    return _received[0] if _received else None
+
+
+def _handler(signum, frame):
+    if _received:
+        raise SystemExit(128 + signum)
+    _received.append(signum)
+    print('[detctl] %s: stopping at the next episode end with a resumable checkpoint (send it again to stop now)'
+          % signal.Signals(signum).name, file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def stop_at_episode_end_on_signals():
+    """Install the handlers for the duration of a training loop (main thread only; elsewhere a no-op)."""
+    del _received[:]
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {}
+    for s in (signal.SIGTERM, signal.SIGINT):
+        if signal.getsignal(s) is not signal.SIG_IGN:
+            old[s] = signal.signal(s, _handler)
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
