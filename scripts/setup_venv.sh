@@ -9,7 +9,8 @@ PYTHON=${PYTHON:-python3}
 stamp="$VENV/.detctl_stamp"
 shopt -s nullglob
 actors=(results/actors/*/manifest.json)   # their weights' sha256 is in the manifest
-want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml scripts/setup_venv.sh "${actors[@]}" | sha256sum | cut -c1-16)
+verified=(results/actors/*/verification.json)   # copied beside them (exact replays per float platform)
+want=$(cat requirements.txt requirements-test.txt requirements-ros.txt setup.py package.xml scripts/setup_venv.sh "${actors[@]}" "${verified[@]}" | sha256sum | cut -c1-16)
 
 ros_sourced=0
 if [ "${ROS_DISTRO:-}" = "jazzy" ] && "$PYTHON" -c "import rclpy" >/dev/null 2>&1; then
