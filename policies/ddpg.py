@@ -24,7 +24,7 @@ from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
-from policies.cpu import flush_denormals, set_training_threads
+from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
 from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
@@ -66,11 +66,12 @@ def resolve_fast_path(mode, hidden):
     mode = {False: 'off', True: 'auto'}.get(mode, mode)  # YAML reads a bare `off` as false
     if mode not in FAST_PATHS:
         raise ValueError('fast_path must be one of %s, got %r' % ('|'.join(FAST_PATHS), mode))
+    if mode == 'bf16':
+        warn_slow_bf16('fast_path: bf16')
     if mode != 'auto':
         return mode
     if min(int(h) for h in hidden) < 128:
         return 'off'
-    from policies.fast_update import cpu_has_fast_bf16
     return 'bf16' if cpu_has_fast_bf16() else 'fp32'
 
 

@@ -17,6 +17,7 @@ literature evaluates Atari at 0.001-0.05) and a fixed-seed RNG, so an evaluation
 """
 import json
 import os
+import sys
 import time
 
 import gymnasium as gym
@@ -30,7 +31,7 @@ from policies import stop_signal
 from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.buffers import ReplayBuffer
 from policies.config import ConfigError
-from policies.cpu import flush_denormals, set_training_threads
+from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
@@ -66,6 +67,18 @@ def epsilon_at(cfg, step, games):
     raise ConfigError('eps_schedule must be "steps" or "episodes", got %r' % cfg['eps_schedule'])
 
 
+def resolve_amp_bf16(value):
+    """`amp_bf16` config (false | true | auto) -> whether updates run under bf16 autocast. auto: only where the
+    CPU has hardware bf16 (AMX); true elsewhere is kept but warned about (emulated bf16 is ~10x slower)."""
+    if value == 'auto':
+        return cpu_has_fast_bf16()
+    if not isinstance(value, bool):
+        raise ConfigError('amp_bf16 must be true, false or auto, got %r' % (value,))
+    if value:
+        warn_slow_bf16('amp_bf16: true')
+    return value
+
+
 class DQN:
     """Online and target Q-networks, Adam, and the update. The env loop lives in `train` below."""
 
@@ -82,6 +95,7 @@ class DQN:
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
         self.updates = 0
         self.last = {}
+        self.amp_bf16 = resolve_amp_bf16(cfg.get('amp_bf16', False))
 
     @flush_denormals()
     def update(self, batch):
@@ -110,8 +124,8 @@ class DQN:
 
     def autocast(self):
         # Optional bf16 mixed precision on CPU (weights, grads and Adam stay fp32): ~1.6x faster CNN updates on
-        # CPUs with AVX512-BF16. Off by default: the reference numbers are fp32.
-        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=bool(self.cfg.get('amp_bf16', False)))
+        # CPUs with AMX. Off by default: the reference numbers are fp32.
+        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=self.amp_bf16)
 
     @torch.no_grad()
     def sync_target(self):
@@ -263,6 +277,8 @@ def train(cfg):
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)
     agent = DQN(spec, cfg)
+    print('[detctl] %s update: %s (amp_bf16=%s)' % (cfg['algo'], 'bf16 autocast, fp32 masters' if agent.amp_bf16
+                                                    else 'fp32', cfg.get('amp_bf16', False)), file=sys.stderr)
     capacity = int(cfg['buffer_size'])  # np.zeros commits pages lazily: a short run touches only what it uses
     if kind == 'pixels':
         replay = FrameReplay(capacity, frame_shape=env.observation_space.shape[1:],

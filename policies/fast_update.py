@@ -30,12 +30,6 @@ F32 = torch.float32
 relu_backward = torch.ops.aten.threshold_backward.default   # grad * (x > 0) in one kernel
 
 
-def cpu_has_fast_bf16():
-    """AMX (or at least AVX512-BF16) makes bf16 matmuls several times faster than fp32 on this CPU."""
-    amx = getattr(torch.cpu, '_is_amx_tile_supported', lambda: False)()
-    return bool(amx) and torch.backends.mkldnn.is_available()
-
-
 def _linears(module):
     return [m for m in module.net if isinstance(m, nn.Linear)]
 

@@ -2,6 +2,7 @@
 import pytest
 import torch
 
+from policies.config import ConfigError
 from policies.dqn import epsilon_at, td_target
 from policies.networks import build_network
 from policies.networks_discrete import dueling_combine
@@ -109,3 +110,15 @@ def test_packaged_profiles_standard_and_seed(env_id):
     assert 16 <= seed['train_every'] <= 50 and 100 <= seed['max_episodes'] <= 500
     assert epsilon_at(seed, 10 ** 6, 0) == 0.6 and epsilon_at(seed, 0, 500) == pytest.approx(0.1)
     assert (std['obs_type'] == 'ram') == (seed['obs_type'] == 'ram') == env_id.startswith('VideoPinball')
+
+
+def test_amp_bf16_auto_follows_the_cpu_and_bad_values_are_refused(capsys):
+    from policies.cpu import cpu_has_fast_bf16
+    from policies.dqn import resolve_amp_bf16
+    assert resolve_amp_bf16('auto') == cpu_has_fast_bf16()
+    assert resolve_amp_bf16(False) is False
+    assert resolve_amp_bf16(True) is True   # an explicit choice is kept ...
+    warned = 'bf16 is emulated here' in capsys.readouterr().err
+    assert warned == (not cpu_has_fast_bf16())   # ... and said to be slow where it is
+    with pytest.raises(ConfigError, match='amp_bf16 must be true, false or auto'):
+        resolve_amp_bf16('yes')

@@ -49,7 +49,7 @@ eval_episodes: 5
 checkpoint_every: 100000
 log_every: 100
 threads: 1
-amp_bf16: false             # bf16 autocast for the update on CPU (fp32 master weights); see bench_dqn_pong.py
+amp_bf16: false             # true | auto: bf16 autocast updates (fp32 masters); auto = only with AMX; bench_dqn_pong.py
 tensorboard: true
 env_kwargs: {}
 stop_return: null            # stop when a periodic evaluation's mean reaches this (e.g. "solved" CartPole)
