@@ -84,11 +84,11 @@ def cmd_train(args):
     cfg = merge(cfg, {'run_dir': run_dir, 'resume': args.resume, 'command': ' '.join(sys.argv),
                       'progress': not args.no_progress})
     from policies import stop_signal
-    with stop_signal.stop_at_episode_end_on_signals():
+    with stop_signal.stop_at_episode_end_on_signals() as stopped_by:
         final = algo_module(args.algo).train(cfg)
     print(final)
-    if stop_signal.requested() and os.path.basename(final) == 'latest':
-        return 128 + stop_signal.requested()   # stopped early, resumable: 128 + signal, as a shell reports it
+    if stopped_by and os.path.basename(final) == 'latest':
+        return 128 + stopped_by[0]   # stopped early, resumable: 128 + signal, as a shell reports it
     return 0
 
 

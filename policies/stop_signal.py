@@ -27,17 +27,19 @@ def _handler(signum, frame):
 
 @contextlib.contextmanager
 def stop_at_episode_end_on_signals():
-    """Install the handlers for the duration of a training loop (main thread only; elsewhere a no-op)."""
+    """Install the handlers for the duration of a training loop (main thread only; elsewhere a no-op).
+    Yields a list that holds, after the block, the signal that asked to stop (empty if none)."""
     del _received[:]
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+    got = []
     old = {}
-    for s in (signal.SIGTERM, signal.SIGINT):
-        if signal.getsignal(s) is not signal.SIG_IGN:
-            old[s] = signal.signal(s, _handler)
+    if threading.current_thread() is threading.main_thread():
+        for s in (signal.SIGTERM, signal.SIGINT):
+            if signal.getsignal(s) is not signal.SIG_IGN:
+                old[s] = signal.signal(s, _handler)
     try:
-        yield
+        yield got
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        got.extend(_received)
+        del _received[:]   # a later loop in this process starts unasked

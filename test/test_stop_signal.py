@@ -55,3 +55,14 @@ def test_signal_stops_at_an_episode_end_with_a_resumable_checkpoint(tmp_path, al
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert load_manifest(os.path.join(run, 'final'))['env_steps'] >= m['env_steps'] + 500
+
+
+def test_a_stop_request_ends_with_its_block():
+    from policies import stop_signal
+    before = signal.getsignal(signal.SIGTERM)
+    with stop_signal.stop_at_episode_end_on_signals() as stopped_by:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)   # the handler runs between bytecodes of this thread
+        assert stop_signal.requested() == signal.SIGTERM
+    assert stopped_by == [signal.SIGTERM] and stop_signal.requested() is None
+    assert signal.getsignal(signal.SIGTERM) is before
