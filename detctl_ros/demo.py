@@ -161,7 +161,10 @@ def main(argv=None):
     lat = np.array(latency) * 1e6
     print('\ncontrol latency (state seen -> command seen, this observer): p50 %.0f us, p99 %.0f us over %d steps'
           % (np.percentile(lat, 50), np.percentile(lat, 99), len(lat)))
-    print('control loop: %d steps in %.1f s = %.0f steps/s (%s)' % (steps, wall, steps / wall, args.mode))
+    # timed by the bridge (reset to episode end), not by this observer, which a loaded machine may starve
+    wall = sum(e.get('wall_s', 0.0) for e in eps) or wall
+    print('control loop: %d steps in %.1f s = %.0f steps/s (%s, timed by sim_bridge)' % (
+        steps, wall, steps / wall, args.mode))
     zero = last_cmd[0] is not None and not np.any(last_cmd[0])
     print('stop: last command after SIGINT %s' % ('is zero effort' if zero else 'is NOT zero: %s' % last_cmd[0]))
     if args.video:

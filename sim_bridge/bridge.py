@@ -193,6 +193,7 @@ class Bridge:
         self.step_in_episode = 0
         self.episode_return = 0.0
         self.episode_first_index = 0
+        self.episode_start_wall = None   # the first command of the episode (not its reset: a policy may start late)
         self.current_seed = None
         self.obs = None
         self.done = False  # current episode ended (terminal state published, not yet reset)
@@ -243,6 +244,7 @@ class Bridge:
         self.step_in_episode = 0
         self.episode_return = 0.0
         self.episode_first_index = self.index
+        self.episode_start_wall = None
         self.done = False
         self.counters['episodes'] += 1
         return self.obs
@@ -250,6 +252,8 @@ class Bridge:
     def step(self, ctrl):
         """Advance one control period with ctrl -> transition dict (obs, action, reward, next_obs, ...)."""
         obs = self.obs
+        if self.episode_start_wall is None:
+            self.episode_start_wall = time.monotonic()
         next_obs, reward, terminated, truncated = self.sim.step(ctrl)
         self.stamp_ns += self.dt_ns
         tr = {'obs': obs, 'action': ctrl, 'reward': reward, 'next_obs': next_obs,
@@ -268,7 +272,9 @@ class Bridge:
         return {'episode': self.episode, 'return': self.episode_return, 'length': self.step_in_episode,
                 'terminated': bool(terminated), 'truncated': bool(truncated), 'reason': reason,
                 'seed': self.current_seed, 'first_index': self.episode_first_index,
-                'end_index': self.index, 'stamp_ns': self.stamp_ns}
+                'end_index': self.index, 'stamp_ns': self.stamp_ns,
+                # wall-clock seconds from the episode's first command to now: the loop rate as the simulator saw it
+                'wall_s': round(time.monotonic() - self.episode_start_wall, 6) if self.episode_start_wall else 0.0}
 
     @property
     def stamp(self):

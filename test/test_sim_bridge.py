@@ -114,6 +114,7 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
         rs = [t['reward'] for t in trs if t['episode'] == ep['episode']]
         assert ep['length'] == len(rs) and ep['return'] == sum(rs) and ep['reason'] == 'env'
         assert ep['seed'] == episode_seed(seed, ep['episode'])
+        assert 0 < ep['wall_s'] < 60, ep   # the bridge's own timing of the episode (the demo's loop rate)
     # /clock: sim time, monotonic, dt per step inside an episode (+dt for each reset state)
     clock_ns = lambda: [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.clocks]  # noqa: E731
     probe.spin_until(lambda: {t['stamp_ns'] for t in trs} <= set(clock_ns()), 5, '/clock of every step')
