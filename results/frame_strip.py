@@ -32,7 +32,10 @@ def main():
     actor = load_actor(ckpt)
     env = make_eval_env(actor.manifest, render_mode='rgb_array')
     frames = []
-    ret, length = run_episode(actor, env, seed=args.seed, frames=frames, action_spec=actor.action_spec)
+    try:
+        ret, length = run_episode(actor, env, seed=args.seed, frames=frames, action_spec=actor.action_spec)
+    finally:
+        env.close()   # frees the GL context now, not in __del__ at exit (where OSMesa is already gone)
     frames = [np.asarray(f) for f in frames if f is not None]
     if not frames:
         raise SystemExit('no frames rendered (install libosmesa6; MUJOCO_GL=osmesa)')
