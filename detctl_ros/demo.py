@@ -84,7 +84,7 @@ def main(argv=None):
 
     rclpy.init()
     node = rclpy.create_node('detctl_demo')
-    episodes, state_seen, latency, last_cmd, first_cmd = [], {}, [], [None], []
+    episodes, state_seen, latency, last_cmd = [], {}, [], [None]
     last_state, answered = [None], set()  # newest stamp seen; stamps whose command was already timed
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -95,8 +95,6 @@ def main(argv=None):
 
     def on_cmd(msg):
         last_cmd[0] = np.array(msg.data)
-        if not first_cmd:
-            first_cmd.append(time.time())
         key = last_state[0]
         if key in state_seen and key not in answered:
             answered.add(key)
@@ -123,9 +121,6 @@ def main(argv=None):
                     raise RuntimeError('%s exited with %s' % (pr.args[2], pr.returncode))
             if time.time() - t0 > args.timeout:
                 raise TimeoutError('demo did not finish %d episodes in %.0f s' % (args.episodes, args.timeout))
-        # from the first command: the bridge's first state waits for the policy process to start up
-        wall = time.time() - (first_cmd[0] if first_cmd else t0)
-        steps = sum(e['length'] for e in episodes[:args.episodes])
     except (RuntimeError, TimeoutError) as e:
         print('[demo] error: %s' % e, file=sys.stderr)
         status = 1
@@ -161,8 +156,9 @@ def main(argv=None):
     lat = np.array(latency) * 1e6
     print('\ncontrol latency (state seen -> command seen, this observer): p50 %.0f us, p99 %.0f us over %d steps'
           % (np.percentile(lat, 50), np.percentile(lat, 99), len(lat)))
-    # timed by the bridge (reset to episode end), not by this observer, which a loaded machine may starve
-    wall = sum(e.get('wall_s', 0.0) for e in eps) or wall
+    # timed by the bridge (each episode's first command to its end: not the policy process's start-up), not
+    # by this observer, which a loaded machine may starve
+    steps, wall = sum(e['length'] for e in eps), sum(e['wall_s'] for e in eps)
     print('control loop: %d steps in %.1f s = %.0f steps/s (%s, timed by sim_bridge)' % (
         steps, wall, steps / wall, args.mode))
     zero = last_cmd[0] is not None and not np.any(last_cmd[0])

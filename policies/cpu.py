@@ -1,5 +1,7 @@
 """CPU floating-point settings of the training updates (DDPG/TD3, DQN, A3C), written once."""
 import contextlib
+import platform
+import sys
 
 import numpy as np
 import torch
@@ -42,7 +44,6 @@ def float_platform():
     Why: the same actor on the same seed replays bit for bit only where the matmul kernels (chosen by vendor
     and instruction set) round alike; one ulp of difference in an action grows, through the simulator's
     chaos, into a different episode. Exact replays are therefore recorded, and checked, per platform."""
-    import platform
     vendor = ''
     try:
         with open('/proc/cpuinfo') as f:
@@ -62,6 +63,5 @@ def cpu_has_fast_bf16():
 def warn_slow_bf16(what):
     """An explicit bf16 choice is kept, but said to cost, on a CPU without hardware bf16."""
     if not cpu_has_fast_bf16():
-        import sys
         print('[detctl] warning: %s on a CPU without AMX (%s): bf16 is emulated here and runs several times slower '
               'than fp32; use auto' % (what, float_platform()), file=sys.stderr)

@@ -53,25 +53,31 @@ def main():
             first = evaluate(policy, env, 1, seed=out['offline']['seed'])[0]
             out.setdefault('replays', {})[float_platform()] = first
             print('%s: first episode on %s: %r' % (env_id, float_platform(), first), flush=True)
-            with open(record, 'w') as f:
-                json.dump(out, f, indent=2)
-            continue
-        t0 = time.time()
-        lengths = []
-        rets = evaluate(policy, env, args.episodes, seed=0, lengths=lengths)
-        out = {'offline': {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets),
-                           'returns': rets, 'lengths': lengths, 'seed': 0, 'wall_s': round(time.time() - t0, 1)},
-               'float_platform': float_platform(), 'replays': {float_platform(): rets[0]},
-               'command': ' '.join(sys.argv)}
-        print('%s offline: %.1f +- %.1f over %d episodes' % (env_id, out['offline']['mean'], out['offline']['std'],
-                                                             len(rets)), flush=True)
-        if args.topic_episodes:
-            r = subprocess.run([sys.executable, '-m', 'detctl_ros.demo', '--env', env_id, '--checkpoint', ck,
-                                '--episodes', str(args.topic_episodes)], capture_output=True, text=True, timeout=900)
-            print(r.stdout[-2000:], flush=True)
-            out['topics'] = {'returncode': r.returncode, 'report': r.stdout.strip().splitlines()[-12:]}
+        else:
+            out = verify(env_id, ck, policy, env, args)
         with open(record, 'w') as f:
             json.dump(out, f, indent=2)
+
+
+def verify(env_id, ck, policy, env, args):
+    """10 offline episodes and (optionally) the demo over topics -> the verification record."""
+    from policies.cpu import float_platform
+    from policies.evaluate import evaluate
+    t0 = time.time()
+    lengths = []
+    rets = evaluate(policy, env, args.episodes, seed=0, lengths=lengths)
+    out = {'offline': {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets),
+                       'returns': rets, 'lengths': lengths, 'seed': 0, 'wall_s': round(time.time() - t0, 1)},
+           'float_platform': float_platform(), 'replays': {float_platform(): rets[0]},
+           'command': ' '.join(sys.argv)}
+    print('%s offline: %.1f +- %.1f over %d episodes' % (env_id, out['offline']['mean'], out['offline']['std'],
+                                                         len(rets)), flush=True)
+    if args.topic_episodes:
+        r = subprocess.run([sys.executable, '-m', 'detctl_ros.demo', '--env', env_id, '--checkpoint', ck,
+                            '--episodes', str(args.topic_episodes)], capture_output=True, text=True, timeout=900)
+        print(r.stdout[-2000:], flush=True)
+        out['topics'] = {'returncode': r.returncode, 'report': r.stdout.strip().splitlines()[-12:]}
+    return out
 
 
 if __name__ == '__main__':
