@@ -122,3 +122,21 @@ def test_amp_bf16_auto_follows_the_cpu_and_bad_values_are_refused(capsys):
     assert warned == (not cpu_has_fast_bf16())   # ... and said to be slow where it is
     with pytest.raises(ConfigError, match='amp_bf16 must be true, false or auto'):
         resolve_amp_bf16('yes')
+
+
+def test_pong_fast_profile_builds_the_small_network_and_updates_every_step():
+    """The `fast` Pong profile (results/pong_fast.sh): the data-efficient-Rainbow conv stack, 32x5x5/5 ->
+    64x5x5/5 on 84x84 (a 3x3x64 = 576 feature map), dueling streams of 256, one update per agent step."""
+    import torch
+    from policies.config import load_config
+    from policies.networks import build_network
+    from policies.networks_discrete import body_spec
+    cfg = load_config('dddqn', 'PongNoFrameskip-v4', 'fast')
+    assert cfg['double'] and cfg['dueling'] and cfg['train_every'] == 1 and cfg['n_step'] == 3
+    spec = {'type': 'q_network', 'n_actions': 6, 'dueling': True, 'head_hidden': cfg['head_hidden'],
+            **body_spec((4, 84, 84), cfg, 'pixels')}
+    q = build_network(spec)
+    assert q.body.out_dim == 576
+    assert sum(p.numel() for p in q.parameters()) < 400_000   # vs 3.3M for the Nature dueling network
+    out = q(torch.zeros(2, 4, 84, 84, dtype=torch.uint8))
+    assert out.shape == (2, 6) and torch.isfinite(out).all()
