@@ -12,6 +12,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 BENCHES = [
     ('bench_td3_hopper.py', ['--threads', '1', '2'], ['--threads', '1', '--steps', '1000', '--warmup', '200']),
     ('bench_dqn_pong.py', [], ['--steps', '2000']),
+    ('bench_malloc_reuse.py', [], ['--updates', '50']),
     ('bench_a3c.py', ['--workers', '1', '2', '4'], ['--steps', '10000']),
     ('bench_control_loop.py', [], []),
     ('bench_actor_forward.py', [], ['--calls', '500']),
