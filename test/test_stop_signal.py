@@ -22,6 +22,12 @@ RUNS = {
 }
 
 
+def _interactive_sigint():
+    # A job started in the background (`nohup ... &`, some CI runners) inherits SIGINT ignored, and
+    # `detctl train` rightly keeps an ignored SIGINT ignored; the child gets a terminal's default instead.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _sets(items):
     return [a for s in items for a in ('--set', s)]
 
@@ -33,7 +39,7 @@ def test_signal_stops_at_an_episode_end_with_a_resumable_checkpoint(tmp_path, al
     common = ['--no-progress'] + _sets(sets + [NEVER, 'tensorboard=false'])
     proc = subprocess.Popen([os.path.join(BIN, 'detctl'), 'train', '--algo', algo, '--env', env, '--run-dir', run,
                              '--set', 'total_steps=10000000'] + common,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_interactive_sigint)
     episodes = os.path.join(run, 'episodes.csv')
     deadline = time.time() + 180
     while time.time() < deadline and proc.poll() is None:
