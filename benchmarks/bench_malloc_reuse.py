@@ -60,7 +60,8 @@ def main():
     args = p.parse_args()
     if args.child:
         return child(args)
-    print('batch-32 DDDQN updates on sampled Pong-shaped batches, %d updates, %d thread(s)' % (args.updates, args.threads))
+    print('batch-32 DDDQN updates on sampled Pong-shaped batches, %d updates, %d thread(s)' % (
+        args.updates, args.threads))
     print('%-8s %-22s %10s %14s %12s' % ('network', 'malloc', 'ms/update', 'faults/update', 'sys ms/upd'))
     for profile in args.profile:
         rows = {}

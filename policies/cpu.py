@@ -37,11 +37,12 @@ def keep_freed_memory():
     """Make glibc's malloc keep freed blocks for reuse instead of handing them back to the kernel.
 
     Why: every update allocates and frees the same few-MB tensors (a batch of 32 stacked Atari frames as
-    float is 3.6 MB). glibc serves blocks above its mmap threshold with fresh mmaps and trims freed memory at
-    the heap's top, so each update page-faulted its buffers in anew: ~2500 faults and 6.5 of 26 ms of system
-    time per batch-32 DQN update here (the fast Pong profile). Fixed thresholds (mmap only above 32 MB, trim
-    only above 1 GB free; 32 MB is glibc's largest mmap threshold) end that: 17 ms, 16 faults. Returns whether it applied (glibc only; elsewhere a
-    no-op). The cost: a training process's resident memory stays at its peak."""
+    float is 3.6 MB). glibc serves blocks above its mmap threshold with fresh mmaps and trims freed memory
+    at the heap's top, so each update page-faulted its buffers in anew: ~2500 faults and 6.5 of 26 ms of
+    system time per batch-32 DQN update here (the fast Pong profile). Fixed thresholds (mmap only above
+    32 MB, glibc's largest; trim only above 1 GB free) end that: 17 ms, 16 faults. Returns whether it
+    applied (glibc only; elsewhere a no-op). The cost: a training process's resident memory stays at its
+    peak."""
     if not sys.platform.startswith('linux'):
         return False
     try:
@@ -53,9 +54,10 @@ def keep_freed_memory():
 
 def set_training_threads(threads):
     """torch's intra-op thread count for a training process, after `keep_freed_memory`. The threads are
-    started here, inside flush_denormals, so they keep flushing (they inherit the mode and only ever run torch kernels) while the
-    calling thread flushes only during updates. In a process whose threads already exist (started by an
-    earlier parallel op) only the calling thread's updates flush: slower on denormals, same results."""
+    started here, inside flush_denormals, so they keep flushing (they inherit the mode and only ever run
+    torch kernels) while the calling thread flushes only during updates. In a process whose threads already
+    exist (started by an earlier parallel op) only the calling thread's updates flush: slower on denormals,
+    same results."""
     keep_freed_memory()
     with flush_denormals():
         torch.set_num_threads(int(threads))
