@@ -23,16 +23,13 @@ def child(args):
     import torch
     from policies.config import load_config
     from policies.cpu import keep_freed_memory
-    from policies.dqn import DQN
+    from policies.dqn import DQN, q_network_spec
     from policies.frame_replay import FrameReplay
-    from policies.networks_discrete import body_spec
     applied = keep_freed_memory() if args.reuse else False
     torch.set_num_threads(args.threads)
     profile, sets = PROFILES[args.profile[0]]
     cfg = load_config('dddqn', 'PongNoFrameskip-v4', profile, sets + ['batch_size=32'])
-    spec = {'type': 'q_network', 'n_actions': 6, 'dueling': True, 'head_hidden': int(cfg['head_hidden']),
-            **body_spec((4, 84, 84), cfg, 'pixels')}
-    agent = DQN(spec, cfg)
+    agent = DQN(q_network_spec(cfg, (4, 84, 84), 6, 'pixels'), cfg)
     replay = FrameReplay(50_000, frame_shape=(84, 84), stack=4, seed=1, n_step=cfg['n_step'], gamma=cfg['gamma'])
     rng = np.random.default_rng(0)
     replay.start_episode(rng.integers(0, 255, (4, 84, 84), dtype=np.uint8))

@@ -174,6 +174,12 @@ def obs_kind(cfg):
     return 'pixels' if cfg.get('obs_type', 'pixels') == 'pixels' else 'ram'
 
 
+def q_network_spec(cfg, obs_shape, n_actions, kind):
+    """The Q-network's JSON spec (kept in the checkpoint manifest) from the config and the env's shapes."""
+    return {'type': 'q_network', 'n_actions': int(n_actions), 'dueling': bool(cfg['dueling']),
+            'head_hidden': int(cfg.get('head_hidden', 0)), **body_spec(obs_shape, cfg, kind)}
+
+
 def make_train_env(cfg, prep):
     if prep is not None:
         return atari.make_env(cfg['env_id'], prep, training=True, seed=cfg['seed'], env_kwargs=cfg.get('env_kwargs'))
@@ -271,8 +277,7 @@ def train(cfg):
     env = make_train_env(cfg, prep)
     eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
     n_actions = int(env.action_space.n)
-    spec = {'type': 'q_network', 'n_actions': n_actions, 'dueling': bool(cfg['dueling']),
-            'head_hidden': int(cfg.get('head_hidden', 0)), **body_spec(env.observation_space.shape, cfg, kind)}
+    spec = q_network_spec(cfg, env.observation_space.shape, n_actions, kind)
 
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)

@@ -129,13 +129,11 @@ def test_pong_fast_profile_builds_the_small_network_and_updates_every_step():
     64x5x5/5 on 84x84 (a 3x3x64 = 576 feature map), dueling streams of 256, one update per agent step."""
     import torch
     from policies.config import load_config
+    from policies.dqn import q_network_spec
     from policies.networks import build_network
-    from policies.networks_discrete import body_spec
     cfg = load_config('dddqn', 'PongNoFrameskip-v4', 'fast')
     assert cfg['double'] and cfg['dueling'] and cfg['train_every'] == 1 and cfg['n_step'] == 3
-    spec = {'type': 'q_network', 'n_actions': 6, 'dueling': True, 'head_hidden': cfg['head_hidden'],
-            **body_spec((4, 84, 84), cfg, 'pixels')}
-    q = build_network(spec)
+    q = build_network(q_network_spec(cfg, (4, 84, 84), 6, 'pixels'))
     assert q.body.out_dim == 576
     assert sum(p.numel() for p in q.parameters()) < 400_000   # vs 3.3M for the Nature dueling network
     out = q(torch.zeros(2, 4, 84, 84, dtype=torch.uint8))
