@@ -6,6 +6,7 @@
 # Usage: nohup results/pong_fast.sh >> runs/results/pong_fast.log 2>&1 &
 #   a variant: RUN_NAME=dddqn-fast-half-s0 results/pong_fast.sh --set cnn_channels=[16,32,32] ...
 # Then:  .venv/bin/detctl eval runs/results/PongNoFrameskip-v4/dddqn-fast-s0/final --episodes 10
+#   (of a stopped run: .venv/bin/detctl eval "$(results/snapshot.sh runs/results/PongNoFrameskip-v4/dddqn-fast-s0)" --episodes 10)
 set -eu
 cd "$(dirname "$0")/.."
 RUN_NAME=${RUN_NAME:-dddqn-fast-s0} exec results/train.sh dddqn PongNoFrameskip-v4 0 --config fast \

@@ -1,5 +1,5 @@
 """results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes; results/train.sh:
-which checkpoint a rerun resumes from."""
+which checkpoint a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights."""
 import os
 import sys
 
@@ -67,3 +67,35 @@ def test_train_sh_prefers_latest_when_it_is_newer_or_final_is_absent(tmp_path):
 def test_train_sh_starts_fresh_without_checkpoints(tmp_path):
     args = _train_sh(tmp_path, {})
     assert '--resume' not in args and args[args.index('--env') + 1] == 'Hopper-v5'
+
+
+def _snapshot_sh(tmp_path, weights, claimed_sha256):
+    """Runs a copy of results/snapshot.sh on a run whose checkpoints/latest holds `weights` and a manifest
+    claiming `claimed_sha256` for them."""
+    import shutil
+    import subprocess
+    (tmp_path / 'results').mkdir()
+    shutil.copy(os.path.join(ROOT, 'results', 'snapshot.sh'), tmp_path / 'results' / 'snapshot.sh')
+    (tmp_path / '.venv' / 'bin').mkdir(parents=True)
+    (tmp_path / '.venv' / 'bin' / 'python').symlink_to(sys.executable)
+    latest = tmp_path / 'run' / 'checkpoints' / 'latest'
+    latest.mkdir(parents=True)
+    (latest / 'weights.safetensors').write_bytes(weights)
+    (latest / 'replay.npz').write_bytes(b'not copied')
+    (latest / 'manifest.json').write_text('{"env_steps": 4242, "weights_sha256": "%s"}' % claimed_sha256)
+    return subprocess.run(['bash', str(tmp_path / 'results' / 'snapshot.sh'), 'run'], cwd=tmp_path,
+                          capture_output=True, text=True)
+
+
+def test_snapshot_sh_copies_weights_and_manifest_only(tmp_path):
+    import hashlib
+    out = _snapshot_sh(tmp_path, b'weights', hashlib.sha256(b'weights').hexdigest())
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'run/stopped-4242'
+    assert sorted(os.listdir(tmp_path / 'run' / 'stopped-4242')) == ['manifest.json', 'weights.safetensors']
+
+
+def test_snapshot_sh_refuses_weights_that_do_not_match_their_manifest(tmp_path):
+    out = _snapshot_sh(tmp_path, b'weights', '0' * 64)   # as if latest was replaced between the two copies
+    assert out.returncode != 0 and 'changed while copying' in out.stderr
+    assert sorted(os.listdir(tmp_path / 'run')) == ['checkpoints']   # no partial copy left behind

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Keep the weights a run's checkpoints/latest holds now as <run>/stopped-<env steps> (manifest + weights
+# only: no replay, no optimiser), so `detctl eval` can measure them after the run has been resumed and has
+# overwritten checkpoints/latest. Prints the copy's path.
+# Usage: results/snapshot.sh runs/results/PongNoFrameskip-v4/dddqn-fast-s0
+#   then .venv/bin/detctl eval <printed path> --episodes 10
+set -euo pipefail
+cd "$(dirname "$0")/.."
+run=${1:?usage: results/snapshot.sh RUN_DIR}
+src=$run/checkpoints/latest
+[ -f "$src/manifest.json" ] && [ -f "$src/weights.safetensors" ] || { echo "no checkpoint in $src" >&2; exit 1; }
+steps=$(.venv/bin/python -c 'import json, sys; print(int(json.load(open(sys.argv[1]))["env_steps"]))' "$src/manifest.json")
+dst=$run/stopped-$steps
+tmp=$dst.tmp.$$
+rm -rf "$tmp"; mkdir -p "$tmp"
+cp "$src/manifest.json" "$src/weights.safetensors" "$tmp/"
+# a running training may replace checkpoints/latest between the two copies: the manifest's sha256 tells
+if ! .venv/bin/python -c '
+import hashlib, json, sys
+d = sys.argv[1]
+want = json.load(open(d + "/manifest.json"))["weights_sha256"]
+sys.exit(hashlib.sha256(open(d + "/weights.safetensors", "rb").read()).hexdigest() != want)' "$tmp"; then
+  rm -rf "$tmp"; echo "checkpoint $src changed while copying; run again" >&2; exit 1
+fi
+rm -rf "$dst"; mv "$tmp" "$dst"   # whole or not at all
+echo "$dst"
