@@ -267,7 +267,11 @@ def load_optimizer_state(opt, name, tensors, meta):
             if key in tensors:
                 st[k] = tensors[key]
         state[int(pid)] = st
-    impl = [{k: g.get(k) for k in ('foreach', 'fused')} for g in opt.param_groups]
+    # The checkpoint gives the moments and step counts; this optimiser keeps its own settings (lr, betas, eps,
+    # weight decay: the resumed run's config, with any --set given to the resume) and implementation (fused,
+    # foreach), whoever saved the state. torch's load_state_dict alone would bring back the saved settings and
+    # silently ignore e.g. `--set lr=...` on a resume.
+    own = [{k: v for k, v in g.items() if k != 'params'} for g in opt.param_groups]
     opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
-    for group, keep in zip(opt.param_groups, impl):   # this optimiser's implementation, whoever saved the state
+    for group, keep in zip(opt.param_groups, own):
         group.update(keep)

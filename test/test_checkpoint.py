@@ -164,3 +164,22 @@ def test_progress_lines_report_the_rate_over_the_whole_interval(tmp_path, monkey
     log.close()
     line = [x for x in capsys.readouterr().err.splitlines() if x.startswith('[progress]')][-1]
     assert ' 100 steps/s 100 upd/s' in line, line  # not (43100 - 0) / 31 = 1390 upd/s
+
+
+def test_resumed_optimiser_keeps_the_moments_but_its_own_settings():
+    # `--set lr=...` on a resume must take effect: the checkpoint supplies Adam's state, not its settings
+    from policies.checkpoint import load_optimizer_state, optimizer_state
+    torch.manual_seed(0)
+    w = torch.nn.Parameter(torch.randn(3, 2))
+    saved = torch.optim.Adam([w], lr=1e-3, eps=1e-8)
+    (w ** 2).sum().backward()
+    saved.step()
+    tensors, meta = optimizer_state(saved, 'opt')
+    resumed = torch.optim.Adam([w], lr=2.5e-4, eps=1e-5)
+    load_optimizer_state(resumed, 'opt', tensors, meta)
+    group = resumed.param_groups[0]
+    assert group['lr'] == 2.5e-4 and group['eps'] == 1e-5 and group['params'] == [w]
+    st = resumed.state[w]
+    assert float(st['step']) == 1.0
+    assert torch.equal(st['exp_avg'], saved.state[w]['exp_avg'])
+    assert torch.equal(st['exp_avg_sq'], saved.state[w]['exp_avg_sq'])
