@@ -16,7 +16,8 @@ cnn_strides:
 - 5
 command: /work/main/.venv/bin/detctl train --algo dddqn --seed 0 --run-dir runs/results/PongNoFrameskip-v4/dddqn-fast-s0
   --no-progress --set checkpoint_every=10000 --config fast --set threads=1 --set checkpoint_every=25000
-  --set save_replay=true --set threads=2 --resume runs/results/PongNoFrameskip-v4/dddqn-fast-s0/checkpoints/latest
+  --set save_replay=true --set threads=1 --set lr=3e-5 --set total_steps=1500000 --resume
+  runs/results/PongNoFrameskip-v4/dddqn-fast-s0/checkpoints/latest
 double: true
 dueling: true
 env_id: PongNoFrameskip-v4
@@ -43,7 +44,7 @@ hidden:
 learning_starts: 10000
 log_every: 100
 loss: huber
-lr: 0.0001
+lr: 3.0e-05
 max_episodes: 0
 max_grad_norm: 10
 n_step: 3
@@ -59,7 +60,7 @@ stop_return: 19
 target_update_every: 2000
 tensorboard: false
 terminal_on_life_loss: true
-threads: 2
-total_steps: 1000000
+threads: 1
+total_steps: 1500000
 train_every: 1
 write_prob: 1.0
