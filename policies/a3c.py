@@ -24,7 +24,7 @@ import torch.multiprocessing as mp
 from policies import atari
 from policies import checkpoint as ckpt
 from policies import stop_signal
-from policies.cpu import flush_denormals, keep_freed_memory
+from policies.cpu import flush_denormals, set_training_threads
 from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.dqn import make_eval_env as _dqn_eval_env, make_train_env, obs_kind, observation_spec
 from policies.evaluate import evaluate
@@ -135,8 +135,7 @@ def worker(rank, cfg, spec, shared, opt, global_step, updates, episodes, stop):
     # or the terminate() of a stuck worker would be swallowed. Ctrl-C reaches the whole process group.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    keep_freed_memory()   # each worker's update allocates and frees the same buffers (policies/cpu.py)
-    torch.set_num_threads(1)
+    set_training_threads(1)   # and keep freed memory: each update allocates and frees the same buffers
     seed = int(cfg['seed']) + 1000 * (rank + 1)
     torch.manual_seed(seed)
     env, _ = make_env(dict(cfg, seed=seed))
