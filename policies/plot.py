@@ -2,8 +2,20 @@
 import os
 
 import numpy as np
+import yaml
 
 from policies.logger import read_csv
+
+
+def _eval_label(run_dir):
+    """How the run's evaluations act: 'deterministic', or DQN's epsilon-greedy (its eval_epsilon)."""
+    try:
+        with open(os.path.join(run_dir, 'config.yaml')) as f:
+            cfg = yaml.safe_load(f) or {}
+    except (OSError, yaml.YAMLError):
+        return 'eval'
+    eps = cfg.get('eval_epsilon') if isinstance(cfg, dict) else None
+    return 'eval, epsilon %g' % eps if eps else 'eval, deterministic'
 
 
 def _moving_average(x, w):
@@ -29,7 +41,7 @@ def plot_runs(run_dirs, out, smooth=10, title=None, labels=None):
         ep = os.path.join(d, 'episodes.csv')
         if not os.path.exists(ep):
             raise FileNotFoundError('%s has no episodes.csv (is it a detctl run directory?)' % d)
-        r = {'label': label, 'episodes': read_csv(ep)}
+        r = {'label': label, 'eval_label': _eval_label(d), 'episodes': read_csv(ep)}
         for name in ('evals', 'losses'):
             p = os.path.join(d, name + '.csv')
             r[name] = read_csv(p) if os.path.exists(p) else []
@@ -48,7 +60,7 @@ def plot_runs(run_dirs, out, smooth=10, title=None, labels=None):
                          lw=1, label='%s (train, MA%d)' % (r['label'], smooth))
         if r['evals']:
             axes[0].plot(_col(r['evals'], 'step'), _col(r['evals'], 'mean'), color=color, lw=2, marker='o', ms=3,
-                         label='%s (eval)' % r['label'])
+                         label='%s (%s)' % (r['label'], r['eval_label']))
         for j, key in enumerate(loss_keys):
             rows = [x for x in r['losses'] if x.get(key) not in (None, '')]
             if rows:

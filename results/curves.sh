@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Learning curves of the results runs: copies each run's small CSV logs and config from runs/results/ (git-
 # ignored: checkpoints and replay live there) into results/curves/data/<env>/<run>/, then plots every env's
-# runs into results/curves/<env>.png (`detctl plot`: training returns and deterministic evaluations by step).
+# runs into results/curves/<env>.png (`detctl plot`: training returns and evaluations by step; the legend says how each run evaluates).
 # Usage: results/curves.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,5 +16,5 @@ for run in runs/results/*/*/; do
 done
 for d in results/curves/data/*/; do
   env=$(basename "$d")
-  .venv/bin/detctl plot "$d"*/ --out "results/curves/$env.png" --title "$env (deterministic evals and training returns)"
+  .venv/bin/detctl plot "$d"*/ --out "results/curves/$env.png" --title "$env (evaluations and training returns)"
 done

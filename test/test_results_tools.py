@@ -99,3 +99,17 @@ def test_snapshot_sh_refuses_weights_that_do_not_match_their_manifest(tmp_path):
     out = _snapshot_sh(tmp_path, b'weights', '0' * 64)   # as if latest was replaced between the two copies
     assert out.returncode != 0 and 'changed while copying' in out.stderr
     assert sorted(os.listdir(tmp_path / 'run')) == ['checkpoints']   # no partial copy left behind
+
+
+def test_plot_legend_says_how_each_run_evaluates(tmp_path):
+    # DQN evaluates epsilon-greedy (eval_epsilon), the others deterministically: the curves' legend must not
+    # call an epsilon 0.05 evaluation deterministic.
+    from policies.plot import _eval_label
+    dqn, td3, broken = tmp_path / 'dqn', tmp_path / 'td3', tmp_path / 'broken'
+    for d, text in ((dqn, 'algo: dddqn\neval_epsilon: 0.05\n'), (td3, 'algo: td3\n'), (broken, ': [\n')):
+        d.mkdir()
+        (d / 'config.yaml').write_text(text)
+    assert _eval_label(str(dqn)) == 'eval, epsilon 0.05'
+    assert _eval_label(str(td3)) == 'eval, deterministic'
+    assert _eval_label(str(broken)) == 'eval'
+    assert _eval_label(str(tmp_path / 'missing')) == 'eval'
