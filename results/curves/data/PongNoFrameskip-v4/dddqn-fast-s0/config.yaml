@@ -16,13 +16,13 @@ cnn_strides:
 - 5
 command: /work/main/.venv/bin/detctl train --algo dddqn --seed 0 --run-dir runs/results/PongNoFrameskip-v4/dddqn-fast-s0
   --no-progress --set checkpoint_every=10000 --config fast --set threads=1 --set checkpoint_every=25000
-  --set save_replay=true --set threads=1 --set lr=3e-5 --set total_steps=1500000 --resume
-  runs/results/PongNoFrameskip-v4/dddqn-fast-s0/checkpoints/latest
+  --set save_replay=true --set threads=2 --set lr=1e-4 --set eps_end=0.05 --set total_steps=2000000
+  --resume runs/results/PongNoFrameskip-v4/dddqn-fast-s0/checkpoints/latest
 double: true
 dueling: true
 env_id: PongNoFrameskip-v4
 env_kwargs: {}
-eps_end: 0.01
+eps_end: 0.05
 eps_episodes: 500
 eps_fraction: 0.1
 eps_schedule: steps
@@ -44,7 +44,7 @@ hidden:
 learning_starts: 10000
 log_every: 100
 loss: huber
-lr: 3.0e-05
+lr: 0.0001
 max_episodes: 0
 max_grad_norm: 10
 n_step: 3
@@ -60,7 +60,7 @@ stop_return: 19
 target_update_every: 2000
 tensorboard: false
 terminal_on_life_loss: true
-threads: 1
-total_steps: 1500000
+threads: 2
+total_steps: 2000000
 train_every: 1
 write_prob: 1.0
