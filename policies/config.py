@@ -13,7 +13,8 @@ class ConfigError(ValueError):
     pass
 
 
-def _read_yaml(path):
+def read_yaml(path):
+    """A YAML file that must hold a mapping ({} when empty); ConfigError says what is wrong with it."""
     try:
         with open(path) as f:
             data = yaml.safe_load(f) or {}
@@ -92,7 +93,7 @@ def load_config(algo, env_id, config=None, sets=()):
         raise ConfigError('unknown algorithm %r; choose one of %s' % (algo, ', '.join(sorted(ALGOS))))
     cfg = {}
     for p in config_paths(algo, env_id, config):
-        cfg = merge(cfg, _read_yaml(p))
+        cfg = merge(cfg, read_yaml(p))
     cfg = merge(cfg, ALGOS[algo][2])
     cfg['algo'] = algo
     cfg['env_id'] = env_id

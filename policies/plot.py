@@ -2,19 +2,17 @@
 import os
 
 import numpy as np
-import yaml
 
+from policies.config import ConfigError, read_yaml
 from policies.logger import read_csv
 
 
 def _eval_label(run_dir):
     """How the run's evaluations act: 'deterministic', or DQN's epsilon-greedy (its eval_epsilon)."""
     try:
-        with open(os.path.join(run_dir, 'config.yaml')) as f:
-            cfg = yaml.safe_load(f) or {}
-    except (OSError, yaml.YAMLError):
+        eps = read_yaml(os.path.join(run_dir, 'config.yaml')).get('eval_epsilon')
+    except ConfigError:   # not readable: say nothing rather than guess
         return 'eval'
-    eps = cfg.get('eval_epsilon') if isinstance(cfg, dict) else None
     return 'eval, epsilon %g' % eps if eps else 'eval, deterministic'
 
 
