@@ -152,11 +152,20 @@ def child_ours(args, fast_path):
 
 def child_ceiling(args):
     import torch
+    from policies.cpu import cpu_has_fast_bf16
     torch.set_num_threads(args.threads)
     out = {}
     for name, dtype in (('fp32', torch.float32), ('bf16', torch.bfloat16)):
         for label, (m, k, n), reps in (('shape', (BATCH, HIDDEN[0], HIDDEN[1]), 400), ('peak', (2048, 2048, 2048), 8)):
+            if name == 'bf16' and label == 'peak' and not cpu_has_fast_bf16():
+                # Emulated bf16 (no AMX): one 2048^3 product took ~1 min on an AMD Zen 3 core. Not a ceiling.
+                out['bf16_peak_gflops'] = out['bf16_peak_cpu_gflops'] = None
+                continue
             a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
+            t = time.perf_counter()
+            torch.mm(a, b)
+            # Batches of at most ~0.3 s: where bf16 is emulated (no AMX) one 2048^3 product takes seconds.
+            reps = max(1, min(reps, int(0.3 / max(time.perf_counter() - t, 1e-9))))
             best, best_cpu = float('inf'), float('inf')
             for _ in range(5):   # best of 5 batches: the least-disturbed estimate on a shared machine
                 torch.mm(a, b)
@@ -222,16 +231,21 @@ def main():
         ceil = run_child(args, 'ceiling', threads)
         runs = {name: run_child(args, name, threads) for name in impls}
         everything['runs'][threads] = {'ceiling': ceil, **runs}
-        c = {k[:-len('_gflops')]: v * 1e9 / flops for k, v in ceil.items()}   # updates/s each throughput allows
+        # updates/s each throughput allows (None: not measured)
+        c = {k[:-len('_gflops')]: (v * 1e9 / flops if v is not None else None) for k, v in ceil.items()}
+        # The ceiling is the faster dtype's: bf16 on CPUs with AMX, fp32 where bf16 is emulated.
+        best = 'bf16' if c['bf16_shape_cpu'] >= c['fp32_shape_cpu'] else 'fp32'
+        num = lambda x: 'n/a' if x is None else '%.0f' % x
         print('\n== %d thread(s) ==' % threads)
-        print('matmul GFLOP/s (wall | per CPU-s x threads), 256x400@400x300: fp32 %.0f | %.0f, bf16 %.0f | %.0f;'
-              '  2048^3: fp32 %.0f | %.0f, bf16 %.0f | %.0f' % tuple(
-                  ceil['%s_%s%s_gflops' % (d, s_, w)] for s_ in ('shape', 'peak') for d in ('fp32', 'bf16')
+        print('matmul GFLOP/s (wall | per CPU-s x threads), 256x400@400x300: fp32 %s | %s, bf16 %s | %s;'
+              '  2048^3: fp32 %s | %s, bf16 %s | %s' % tuple(
+                  num(ceil['%s_%s%s_gflops' % (d, s_, w)]) for s_ in ('shape', 'peak') for d in ('fp32', 'bf16')
                   for w in ('', '_cpu')))
-        print('ceiling updates/s at the update shape (wall | CPU): fp32 %.0f | %.0f, bf16 %.0f | %.0f;  at 2048^3 '
-              'bf16 %.0f | %.0f' % (c['fp32_shape'], c['fp32_shape_cpu'], c['bf16_shape'], c['bf16_shape_cpu'],
-                                    c['bf16_peak'], c['bf16_peak_cpu']))
-        hdr = ('run', 'steps/s', 'xSB3', 'st/cpu-s', 'xSB3', 'upd/s', 'xSB3', 'upd/cpu-s', '%bf16ceil', 'startup',
+        print('ceiling updates/s at the update shape (wall | CPU): fp32 %s | %s, bf16 %s | %s;  at 2048^3 '
+              'bf16 %s | %s; %%ceil is of the %s ceiling' % (
+                  num(c['fp32_shape']), num(c['fp32_shape_cpu']), num(c['bf16_shape']), num(c['bf16_shape_cpu']),
+                  num(c['bf16_peak']), num(c['bf16_peak_cpu']), best))
+        hdr = ('run', 'steps/s', 'xSB3', 'st/cpu-s', 'xSB3', 'upd/s', 'xSB3', 'upd/cpu-s', '%ceil', 'startup',
                'warm-up', 'RSS MiB')
         print('%-26s %8s %6s %8s %6s %7s %6s %9s %9s %8s %8s %8s' % hdr)
         base = runs.get('sb3')
@@ -239,9 +253,9 @@ def main():
             r = runs[name]
             label = IMPLS[name] + (' [%s]' % r['resolved_fast_path'] if name == 'auto' else '')
             ratio = lambda key: (r[key] / base[key]) if base else float('nan')
-            # % of the bf16 ceiling: update-only rate per thread-CPU-second vs the ceiling per thread-CPU-second,
+            # % of the ceiling: update-only rate per thread-CPU-second vs the ceiling per thread-CPU-second,
             # both measured on the same cores in this invocation (robust to other load on the machine)
-            pct = 100 * r['update_only_per_cpu_s'] * threads / c['bf16_shape_cpu']
+            pct = 100 * r['update_only_per_cpu_s'] * threads / c[best + '_shape_cpu']
             print('%-26s %8.1f %5.2fx %8.1f %5.2fx %7.1f %5.2fx %9.1f %8.0f%% %7.1fs %7.1fs %8.0f' % (
                 label, r['steady_steps_per_s'], ratio('steady_steps_per_s'), r['steady_steps_per_cpu_s'],
                 ratio('steady_steps_per_cpu_s'), r['update_only_per_s'], ratio('update_only_per_s'),

@@ -212,7 +212,8 @@ def main(argv=None):
             return 2
     try:
         return COMMANDS[args.command][1](args)
-    except (CheckpointError, ConfigError, KeyError) as e:
+    except (CheckpointError, ConfigError, KeyError, OSError) as e:
+        # Bad input (a wrong path, a corrupt file) is the user's to fix: one line, not a traceback.
         print('detctl %s: error: %s' % (args.command, e), file=sys.stderr)
         return 2
 

@@ -17,8 +17,8 @@ import os
 import time
 
 import numpy as np
-import yaml
 
+from policies.config import read_yaml
 from policies.logger import read_csv
 
 
@@ -65,8 +65,7 @@ def summarize(run_dir, last=10):
     for p in (cfg_path, ep_path):
         if not os.path.exists(p):
             raise FileNotFoundError('%s is missing (is %s a detctl run directory?)' % (p, run_dir))
-    with open(cfg_path) as f:
-        cfg = yaml.safe_load(f) or {}
+    cfg = read_yaml(cfg_path)
     episodes = read_csv(ep_path)
     evals_path = os.path.join(run_dir, 'evals.csv')
     evals = read_csv(evals_path) if os.path.exists(evals_path) else []

@@ -113,3 +113,28 @@ def test_plot_legend_says_how_each_run_evaluates(tmp_path):
     assert _eval_label(str(td3)) == 'eval, deterministic'
     assert _eval_label(str(broken)) == 'eval'
     assert _eval_label(str(tmp_path / 'missing')) == 'eval'
+
+
+def test_plot_and_compare_refuse_bad_run_directories_with_one_line(tmp_path, capsys):
+    # A wrong path or a corrupt config.yaml is the user's input: exit 2 with the file named, no traceback.
+    from detctl_ros import cli
+    good = tmp_path / 'good'
+    good.mkdir()
+    (good / 'config.yaml').write_text('algo: td3\nenv_id: Hopper-v5\ntotal_steps: 100\n')
+    (good / 'episodes.csv').write_text('step,return,length,wall_s\n50,1.0,50,1.0\n100,2.0,50,2.0\n')
+    corrupt = tmp_path / 'corrupt'
+    corrupt.mkdir()
+    (corrupt / 'config.yaml').write_text('algo: [td3\n')
+    (corrupt / 'episodes.csv').write_text((good / 'episodes.csv').read_text())
+    missing = str(tmp_path / 'missing')
+    png = str(tmp_path / 'out.png')
+    cases = [(['compare', str(good), str(corrupt), '--out', png], 'is not valid YAML'),
+             (['compare', str(good), missing, '--out', png], 'is missing'),
+             (['plot', str(good), missing, '--out', png], 'has no episodes.csv')]
+    for argv, message in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.startswith('detctl %s: error:' % argv[0]), (argv, err)
+    assert not os.path.exists(png)
+    assert cli.main(['compare', str(good), str(good), '--out', png]) == 0   # the good one still compares
+    assert os.path.exists(png)
