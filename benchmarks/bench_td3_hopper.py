@@ -162,9 +162,10 @@ def child_ceiling(args):
                 out['bf16_peak_gflops'] = out['bf16_peak_cpu_gflops'] = None
                 continue
             a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
+            torch.mm(a, b)   # first call: library set-up, not timed
             t = time.perf_counter()
             torch.mm(a, b)
-            # Batches of at most ~0.3 s: where bf16 is emulated (no AMX) one 2048^3 product takes seconds.
+            # Batches of at most ~0.3 s, so a slow dtype (emulated bf16 at the update's shape) stays quick.
             reps = max(1, min(reps, int(0.3 / max(time.perf_counter() - t, 1e-9))))
             best, best_cpu = float('inf'), float('inf')
             for _ in range(5):   # best of 5 batches: the least-disturbed estimate on a shared machine
