@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from policies.config import read_yaml
+from policies.config import load_config, merge, read_yaml
 from policies.logger import read_csv
 
 
@@ -42,7 +42,6 @@ def add_parser(sub):
 
 def train_all(env_id, algos, total_steps, seed, sets, out_dir):
     """Train each algorithm with the same env, budget and seed; returns the run directories."""
-    from policies.config import load_config, merge
     from policies.registry import algo_module
     dirs = []
     for algo in algos:
