@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
-"""The parameter tables of docs/topics.md, read from the nodes' declare_parameter calls (name, default,
-description), so the docs list every parameter a node declares. test/test_docs.py checks they agree.
+"""The parameter table of each node's reference page (docs/sim_bridge.md, docs/policy_node.md,
+docs/trainer_node.md), read from the node's declare_parameter calls (name, default, description), so the docs
+list every parameter a node declares. test/test_docs.py checks they agree.
 
 Usage: .venv/bin/python scripts/param_table.py           (print the tables)
-       .venv/bin/python scripts/param_table.py --write   (replace them in docs/topics.md, between the markers)
+       .venv/bin/python scripts/param_table.py --write   (replace them in the pages, between the markers)
 """
 import ast
 import os
@@ -12,7 +13,8 @@ import sys
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NODES = [('sim_bridge', 'detctl_ros/sim_bridge_node.py'), ('policy_node', 'detctl_ros/policy_node.py'),
          ('trainer_node', 'detctl_ros/trainer_node.py')]
-DOC = os.path.join(ROOT, 'docs', 'topics.md')
+# Each node's reference page, where its table sits between the markers.
+DOCS = {name: os.path.join(ROOT, 'docs', name + '.md') for name, _ in NODES}
 BEGIN, END = '<!-- param_table.py: begin -->', '<!-- param_table.py: end -->'
 
 
@@ -59,31 +61,34 @@ def parameters(path):
     return [p[1:] for p in sorted(out)]
 
 
-def tables():
-    lines = []
-    for name, path in NODES:
-        lines += ['', '**%s** (`%s`)' % (name, path), '', '| parameter | default | meaning |', '|---|---|---|']
-        for pname, default, desc in parameters(path):
-            lines.append('| `%s` | `%s` | %s |' % (pname, default.replace('|', '\\|'), desc.replace('|', '\\|')))
-    return lines[1:]
+def table(node):
+    """The markdown lines of one node's parameter table."""
+    path = dict(NODES)[node]
+    lines = ['Declared in `%s`.' % path, '', '| parameter | default | meaning |', '|---|---|---|']
+    for pname, default, desc in parameters(path):
+        lines.append('| `%s` | `%s` | %s |' % (pname, default.replace('|', '\\|'), desc.replace('|', '\\|')))
+    return lines
 
 
-def write(path=DOC):
+def write(node):
+    path = DOCS[node]
     text = open(path).read()
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     with open(path + '.tmp', 'w') as f:
-        f.write(head + BEGIN + '\n' + '\n'.join(tables()) + '\n' + END + tail)
+        f.write(head + BEGIN + '\n' + '\n'.join(table(node)) + '\n' + END + tail)
     os.replace(path + '.tmp', path)
 
 
-def documented(path=DOC):
-    text = open(path).read()
+def documented(node):
+    """The lines between the markers of the node's page, as written there."""
+    text = open(DOCS[node]).read()
     return text.split(BEGIN, 1)[1].split(END, 1)[0].strip('\n').split('\n')
 
 
 if __name__ == '__main__':
-    if '--write' in sys.argv[1:]:
-        write()
-    else:
-        print('\n'.join(tables()))
+    for node, _ in NODES:
+        if '--write' in sys.argv[1:]:
+            write(node)
+        else:
+            print('\n'.join(['**%s**' % node, ''] + table(node) + ['']))

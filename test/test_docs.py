@@ -7,10 +7,11 @@ sys.path.insert(0, os.path.join(ROOT, 'scripts'))
 import param_table  # noqa: E402
 
 
-def test_parameter_tables_in_topics_md_match_the_nodes():
-    """Every declare_parameter of the three nodes is in docs/topics.md with its default and description:
-    regenerate with `scripts/param_table.py --write` after adding or changing one."""
-    assert param_table.documented() == param_table.tables()
+def test_parameter_tables_in_the_node_pages_match_the_nodes():
+    """Every declare_parameter of the three nodes is in its page (docs/<node>.md) with its default and
+    description: regenerate with `scripts/param_table.py --write` after adding or changing one."""
+    for node, _ in param_table.NODES:
+        assert param_table.documented(node) == param_table.table(node), param_table.DOCS[node]
 
 
 def test_parameter_extraction_sees_every_declared_parameter():

@@ -7,7 +7,7 @@ import sys
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 LAUNCH = os.path.join(REPO, 'launch', 'detctl.launch.py')
 sys.path.insert(0, os.path.join(REPO, 'scripts'))
-import param_table  # noqa: E402  (the declared parameters, read as docs/topics.md's tables are)
+import param_table  # noqa: E402  (the declared parameters, read as the node pages' tables are)
 
 NODE_FILES = dict(param_table.NODES)
 
