@@ -1,4 +1,4 @@
-"""A3C throughput with 1, 2, ... workers (issue 7): env steps/s, shared updates/s, scaling efficiency.
+"""A3C throughput with 1, 2, ... workers: env steps/s, shared updates/s, scaling efficiency.
 
 Each worker count runs `policies.a3c.train` in its own subprocess (so peak RSS is its own: the main process
 and, separately, the largest worker) for `--steps` env steps summed over workers, with the env's own A3C

@@ -18,7 +18,7 @@ whole process under "bridge".
 Numbers are comparable within one invocation only (this 2-core machine is shared); CPU per step is the
 least load-sensitive of them.
 
-Targets (issue 5): >= 1000 lockstep steps/s with policy_node, and its p99 <= 1.3x the bare echo's.
+Targets: >= 1000 lockstep steps/s with policy_node, and its p99 <= 1.3x the bare echo's.
 """
 import argparse
 import array

@@ -1,4 +1,4 @@
-"""SB3 TD3 vs detctl's TD3 on Hopper-v5, side by side in one invocation (issues 2 and 7).
+"""SB3 TD3 vs detctl's TD3 on Hopper-v5, side by side in one invocation.
 
 Identical settings for every run: 400-300 actor and critics, batch 256, one update per env step, lr 3e-4,
 tau 0.005, gamma 0.99, Gaussian exploration sigma 0.1, policy delay 2, target smoothing 0.2 / clip 0.5, twin

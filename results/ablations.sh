@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The seed report's ablations (issue 8), rerun with the trick flags at >= 300k env steps, seed 0, in order of
+# The seed report's ablations, rerun with the trick flags at >= 300k env steps, seed 0, in order of
 # cost; each run resumable (results/train.sh; rerun this script to continue). Runs: runs/results/<env>/<name>.
 #   Table 4:  DDPG (seed profile) on Hopper, hard target sync every C=10 vs C=50
 #   Table 5:  DDPG vs delayed DDPG + target smoothing (noise 0.01) on HalfCheetah and Humanoid

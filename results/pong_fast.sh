@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Pong >= +18 within one session of this 2-core CPU: DDDQN with the `fast` profile
+# Pong >= +18 within hours on a 2-core CPU: DDDQN with the `fast` profile
 # (policies/configs/dqn/PongNoFrameskip-v4.fast.yaml: small data-efficient-Rainbow network, an update after
 # every agent step, 3-step returns). One torch thread, so two variants can run side by side on two cores.
 # Resumable like results/train.sh (rerun the same command to continue from the last checkpoint).

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Pong to +18 on this CPU's budget: DDDQN (double + dueling) with 3-step returns, sized for one session's
-# wall-clock. Differences from the 1M-step results/atari.sh Pong run (-6.9 at 500k): n_step 3, batch 64 (the
+# Pong to +18 on this CPU's budget: DDDQN (double + dueling) with 3-step returns, sized for a few hours
+# of wall-clock. Differences from the 1M-step results/atari.sh Pong run (-6.9 at 500k): n_step 3, batch 64 (the
 # update's cost here is mostly per-update memory traffic of the 2 x 1.6M-weight FC layers, so 64 samples cost
 # ~1.5x 32), bf16 autocast updates where the CPU has AMX (amp_bf16=auto; the 500k run had them), two torch
 # threads, epsilon 1 -> 0.01 over the first 100k steps; it stops early once a periodic 5-game evaluation

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Learning parity of the TD3 update paths on Hopper-v5 (issue 7): fast_path=bf16 vs the plain fp32 autograd
+# Learning parity of the TD3 update paths on Hopper-v5: fast_path=bf16 vs the plain fp32 autograd
 # update (fast_path=off), seeds 0 and 1, 300k env steps each, TD3 defaults otherwise, one thread.
 #
 # Resumable and shareable: the four runs advance round-robin in chunks (pause_at = 40k, 60k, ..., 300k);
