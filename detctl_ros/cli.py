@@ -171,11 +171,22 @@ def cmd_plot(args):
     return 0
 
 
+def _add_robustness(sub):
+    from detctl_ros.robustness import add_parser
+    return add_parser(sub)
+
+
+def cmd_robustness(args):
+    from detctl_ros.robustness import run
+    return run(args)
+
+
 # name -> (add_parser, handler). Other subcommands (export, compare, record, ...) register here.
 COMMANDS = {
     'train': (_add_train, cmd_train),
     'eval': (_add_eval, cmd_eval),
     'plot': (_add_plot, cmd_plot),
+    'robustness': (_add_robustness, cmd_robustness),
 }
 
 

@@ -320,7 +320,7 @@ def train(cfg, on_step=None):
     set_training_threads(cfg.get('threads', 1))
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
-    env = make_env(cfg['env_id'], cfg.get('env_kwargs'))
+    env = make_env(cfg['env_id'], cfg.get('env_kwargs'), randomize=cfg.get('randomize'))  # training env only
     eval_env = make_env(cfg['env_id'], cfg.get('env_kwargs'))
     spec = env_spec_for(cfg['env_id'], cfg.get('env_kwargs'), env)
     obs_dim = int(np.prod(env.observation_space.shape))

@@ -3,13 +3,18 @@ import gymnasium as gym
 import numpy as np
 
 
-def make_env(env_id, env_kwargs=None, render_mode=None):
+def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None):
+    """`randomize`: the training config's domain randomisation mapping (policies/randomization.py); give it
+    for training envs only, never for an evaluation env."""
     kwargs = dict(env_kwargs or {})
     if render_mode:
         kwargs['render_mode'] = render_mode
     env = gym.make(env_id, **kwargs)
     if render_mode:
         follow_with_track_camera(env)
+    if randomize:
+        from policies.randomization import randomize as randomized
+        env = randomized(env, randomize)
     return env
 
 

@@ -39,3 +39,11 @@ fast_path: auto
 pause_at: 0                 # >0: stop at the first episode end after this step, resumable (chunked runs)
 env_kwargs: {}
 tensorboard: true
+# Domain randomisation of the training env only (policies/randomization.py); the evaluation env is never
+# randomised. Each key: null (off), a number (fixed) or [lo, hi] drawn per episode from the env's seeded RNG,
+# e.g. --set randomize.action_delay=[0,2] --set randomize.friction_scale=[0.7,1.3]. Kept in the manifest's config.
+randomize:
+  mass_scale: null          # every body's mass and rotational inertia x s
+  friction_scale: null      # every geom's friction coefficients x s
+  obs_noise: null           # Gaussian sigma per observation element, as a fraction of its running std
+  action_delay: null        # the env applies the action from k control steps before (integers; zeros first)
