@@ -21,9 +21,10 @@ def ros_params(params):
 
 
 class NodeProcess:
-    def __init__(self, cmd, log_dir='/tmp', name='node'):
+    def __init__(self, cmd, log_dir='/tmp', name='node', prefix=()):
+        """prefix: arguments run before `cmd` (test/netns.py's `ip netns exec <host> env ...`)."""
         self.name = name
-        self.cmd = cmd
+        self.cmd = cmd = [*prefix, *cmd]
         self.log_path = os.path.join(str(log_dir), '%s-%d.log' % (name, time.monotonic_ns()))
         self.log = open(self.log_path, 'w')
         self.p = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))

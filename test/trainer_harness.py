@@ -20,32 +20,34 @@ SMALL = ['hidden=[64,64]', 'batch_size=128', 'actor_lr=0.001', 'critic_lr=0.001'
 class Proc(NodeProcess):
     """An executable as a subprocess, its output in a log file the test can read."""
 
-    def __init__(self, exe, args=(), params=None, ns=None, log_dir='/tmp', name=None):
+    def __init__(self, exe, args=(), params=None, ns=None, log_dir='/tmp', name=None, prefix=()):
         cmd = [os.path.join(BIN, exe), *args]
         if params is not None or ns:
             cmd += ['--ros-args'] + (['-r', '__ns:=%s' % ns] if ns else []) + ros_params(params)
-        super().__init__(cmd, log_dir, name or exe)
+        super().__init__(cmd, log_dir, name or exe, prefix)
 
 
-def bridge(log_dir, ns=None, seed=0, **extra):
+def bridge(log_dir, ns=None, seed=0, prefix=(), **extra):
     params = {'env': ENV_ID, 'seed': seed, 'mode': 'lockstep', **extra}
     if ns:
         params['clock_topic'] = 'clock'  # several bridges: one clock each, in its namespace
-    return Proc('sim_bridge', params=params, ns=ns, log_dir=log_dir, name='bridge' + (ns or '').replace('/', '-'))
+    return Proc('sim_bridge', params=params, ns=ns, log_dir=log_dir, name='bridge' + (ns or '').replace('/', '-'),
+                prefix=prefix)
 
 
-def explorer(log_dir, checkpoint, ns=None, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000):
+def explorer(log_dir, checkpoint, ns=None, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000, prefix=()):
     return Proc('policy_node', params={
         'checkpoint': checkpoint, 'mode': 'explore', 'explore_sigma': sigma, 'explore_sigma_end': sigma_end,
         'explore_anneal_steps': anneal, 'explore_seed': seed, 'follow_topic': '/trainer/new_policy',
-        'watchdog_timeout': 0.0}, ns=ns, log_dir=log_dir, name='explorer' + (ns or '').replace('/', '-'))
+        'watchdog_timeout': 0.0}, ns=ns, log_dir=log_dir, name='explorer' + (ns or '').replace('/', '-'),
+        prefix=prefix)
 
 
-def trainer(log_dir, run_dir, sources=('',), algo='td3', sets=(), **params):
+def trainer(log_dir, run_dir, sources=('',), algo='td3', sets=(), prefix=(), **params):
     p = {'env': ENV_ID, 'algo': algo, 'run_dir': run_dir, 'sources': list(sources), 'set': list(sets) or [''],
          'diagnostics_period': 0.5}
     p.update(params)
-    return Proc('trainer_node', params=p, log_dir=log_dir, name='trainer')
+    return Proc('trainer_node', params=p, log_dir=log_dir, name='trainer', prefix=prefix)
 
 
 def wait_file(path, timeout=60.0, proc=None):
