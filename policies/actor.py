@@ -36,13 +36,57 @@ def numpy_plan(network):
     return [tuple(x) for x in layers], view(network.action_scale), view(network.action_bias)
 
 
+def _linear(m):
+    view = lambda t: t.detach().numpy()  # noqa: E731 -- a one-line view, shared memory with the parameter
+    return view(m.weight), view(m.bias)
+
+
+def td7_numpy_plan(network):
+    """The same float32 numpy forward for a TD7 policy (policies.sale.TD7Policy), or None."""
+    from policies.sale import TD7Policy
+    if type(network) is not TD7Policy or any(t.dtype != torch.float32 or t.device.type != 'cpu'
+                                             for t in (*network.parameters(), *network.buffers())):
+        return None
+    enc = network.encoder
+    encoder = None if enc is None else [_linear(enc.zs1), _linear(enc.zs2), _linear(enc.zs3)]
+    a = network.actor
+    actor = [_linear(a.l0), _linear(a.l1), _linear(a.l2), _linear(a.l3)]
+    return encoder, actor, network.action_scale.numpy(), network.action_bias.numpy()
+
+
+def _avg_l1_norm(h):
+    return h / max(float(np.abs(h).mean()), 1e-8)
+
+
+def _elu(h):
+    return np.where(h > 0, h, np.expm1(np.minimum(h, 0.0))).astype(np.float32)
+
+
+def td7_numpy_act(plan, x):
+    """policies.sale.TD7Policy.forward for one float32 observation, in numpy."""
+    encoder, actor, scale, bias = plan
+    h = actor[0][0] @ x + actor[0][1]
+    h = _avg_l1_norm(h)
+    if encoder is not None:
+        z = _elu(encoder[0][0] @ x + encoder[0][1])
+        z = _elu(encoder[1][0] @ z + encoder[1][1])
+        z = _avg_l1_norm(encoder[2][0] @ z + encoder[2][1])
+        h = np.concatenate([h, z])
+    for W, b in actor[1:3]:
+        h = W @ h + b
+        np.maximum(h, 0.0, out=h)
+    h = np.tanh(actor[3][0] @ h + actor[3][1])
+    return (h * scale + bias).astype(np.float64)
+
+
 class DeterministicActor:
     def __init__(self, network, action_spec=None, manifest=None):
         self.network = network.eval()
         self.action_spec = action_spec or {}
         self.manifest = manifest or {}
-        self.obs_dim = network.net[0].in_features
+        self.obs_dim = network.obs_dim if hasattr(network, 'obs_dim') else network.net[0].in_features
         self.plan = numpy_plan(network)
+        self.td7_plan = td7_numpy_plan(network) if self.plan is None else None
 
     @classmethod
     def from_checkpoint(cls, path):
@@ -75,6 +119,8 @@ class DeterministicActor:
                 elif activation == 'tanh':
                     np.tanh(h, out=h)
             return (h * scale + bias).astype(np.float64)
+        if self.td7_plan is not None:
+            return td7_numpy_act(self.td7_plan, x)
         with torch.inference_mode():
             out = self.network(torch.from_numpy(x).unsqueeze(0))[0]
         return out.numpy().astype(np.float64)

@@ -275,3 +275,28 @@ def load_optimizer_state(opt, name, tensors, meta):
     opt.load_state_dict({'state': state, 'param_groups': meta['param_groups']})
     for group, keep in zip(opt.param_groups, own):
         group.update(keep)
+
+
+def json_tensor(obj):
+    """A JSON-able object as a uint8 tensor (RNG states in safetensors, never pickled)."""
+    return torch.frombuffer(bytearray(json.dumps(obj).encode()), dtype=torch.uint8)
+
+
+def tensor_json(t):
+    return json.loads(bytes(t.numpy().tobytes()).decode())
+
+
+def rng_state_tensors(np_rng, env=None):
+    """torch, numpy and (where an env is given) the env's RNG states, as tensors for train_state.safetensors."""
+    out = {'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state)}
+    if env is not None:  # None: online learning (trainer_node), the env lives in the sim bridge
+        out['env_rng'] = json_tensor(env.unwrapped.np_random.bit_generator.state)
+    return out
+
+
+def restore_rng_states(tensors, np_rng, env=None):
+    """Inverse of rng_state_tensors."""
+    torch.set_rng_state(tensors['torch_rng'])
+    np_rng.bit_generator.state = tensor_json(tensors['numpy_rng'])
+    if env is not None:
+        env.unwrapped.np_random.bit_generator.state = tensor_json(tensors['env_rng'])

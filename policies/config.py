@@ -1,6 +1,15 @@
-"""Config resolution: packaged YAML defaults -> per-env file -> --config -> registry overrides -> --set."""
+"""Config resolution: typed defaults -> packaged YAML defaults -> per-env file -> --config -> registry overrides
+-> --set.
+
+An algorithm whose module defines `CONFIG` (a dataclass whose fields are made with `option`) has typed
+configuration: its defaults are the dataclass's, written once; the YAML files override them; the merged result,
+`--set` included, is checked against the fields' types and names (`check_config`).
+"""
 import copy
+import dataclasses
+import importlib
 import os
+import typing
 
 import yaml
 
@@ -88,13 +97,77 @@ def config_paths(algo, env_id, config=None):
     return paths
 
 
+def option(default, doc):
+    """A typed config field: its default and one line saying what it does (shown by `detctl config`)."""
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata={'doc': doc})
+    return dataclasses.field(default=default, metadata={'doc': doc})
+
+
+def config_schema(algo):
+    """The algorithm's typed config dataclass, or None where its config is a plain mapping."""
+    return getattr(importlib.import_module(ALGOS[algo][0]), 'CONFIG', None)
+
+
+def defaults(schema):
+    return {f.name: (f.default_factory() if f.default is dataclasses.MISSING else f.default)
+            for f in dataclasses.fields(schema)}
+
+
+def _check_type(name, value, kind):
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin is typing.Union:  # Optional[...]
+        if value is None and type(None) in args:
+            return None
+        kind = next(a for a in args if a is not type(None))
+        origin = typing.get_origin(kind)
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+    elif kind is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if isinstance(value, float) and value.is_integer():  # 1e6 in YAML or --set
+            return int(value)
+    elif kind is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif kind is str:
+        if isinstance(value, str):
+            return value
+    elif (origin or kind) in (list, tuple):
+        if isinstance(value, (list, tuple)):
+            return list(value)
+    elif (origin or kind) is dict:
+        if isinstance(value, dict):
+            return value
+    else:
+        raise TypeError('config field %s has an unsupported type %r' % (name, kind))
+    raise ConfigError('config key %s must be %s, got %r' % (name, getattr(kind, '__name__', kind), value))
+
+
+def check_config(schema, cfg):
+    """A config mapping -> the schema's dataclass; ConfigError on an unknown key or a value of the wrong type."""
+    fields = {f.name: f for f in dataclasses.fields(schema)}
+    unknown = sorted(set(cfg) - set(fields))
+    if unknown:
+        raise ConfigError('unknown config key%s %s (known: %s)' % (
+            's' if len(unknown) > 1 else '', ', '.join(unknown), ', '.join(sorted(fields))))
+    hints = typing.get_type_hints(schema)
+    return schema(**{k: _check_type(k, v, hints[k]) for k, v in cfg.items()})
+
+
 def load_config(algo, env_id, config=None, sets=()):
     if algo not in ALGOS:
         raise ConfigError('unknown algorithm %r; choose one of %s' % (algo, ', '.join(sorted(ALGOS))))
-    cfg = {}
+    schema = config_schema(algo)
+    cfg = defaults(schema) if schema else {}
     for p in config_paths(algo, env_id, config):
         cfg = merge(cfg, read_yaml(p))
     cfg = merge(cfg, ALGOS[algo][2])
     cfg['algo'] = algo
     cfg['env_id'] = env_id
-    return apply_sets(cfg, sets)
+    cfg = apply_sets(cfg, sets)
+    if schema:
+        cfg = dataclasses.asdict(check_config(schema, cfg))
+    return cfg

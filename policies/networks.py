@@ -68,6 +68,9 @@ def build_network(spec):
     if kind in ('q_network', 'actor_critic') and kind not in BUILDERS:
         from policies.networks_discrete import BUILDERS as discrete  # DQN family / A3C (CNN, RAM MLP)
         BUILDERS.update(discrete)
+    if kind == 'td7_policy' and kind not in BUILDERS:
+        from policies.sale import BUILDERS as sale  # TD7: state encoder + actor
+        BUILDERS.update(sale)
     if kind not in BUILDERS:
         raise ValueError('unknown network type %r (known: %s)' % (kind, ', '.join(sorted(BUILDERS))))
     return BUILDERS[kind](spec)

@@ -12,6 +12,7 @@ ALGOS = {
     'dueling': ('policies.dqn', 'dqn', {'double': False, 'dueling': True}),
     'dddqn': ('policies.dqn', 'dqn', {'double': True, 'dueling': True}),
     'a3c': ('policies.a3c', 'a3c', {}),
+    'td7': ('policies.td7', 'td7', {}),
 }
 
 

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Long training runs for RESULTS.md (MuJoCo and Atari), resumable: rerunning the same command continues from
-# the last periodic checkpoint (taken at an episode boundary). Runs live in runs/results/<env>/<algo>-s<seed>/.
+# the last periodic checkpoint (taken at an episode boundary). Runs live in ${RUNS_ROOT:-runs/results}/<env>/<algo>-s<seed>/.
 # Usage:
 #   results/train.sh ALGO ENV SEED [extra detctl train args...]
 # Rerunning resumes; a finished run continues from its final state when given more steps.
@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 algo=$1 env=$2 seed=$3; shift 3
-run=runs/results/$env/${RUN_NAME:-$algo-s$seed}      # RUN_NAME=...: several variants of one algo/env/seed
+run=${RUNS_ROOT:-runs/results}/$env/${RUN_NAME:-$algo-s$seed}   # RUN_NAME: variants; RUNS_ROOT: outside the checkout
 args=(--algo "$algo" --seed "$seed" --run-dir "$run" --no-progress --set checkpoint_every=10000 "$@")
 # Resume from the newer of the last periodic checkpoint and a finished run's final state, by their manifests'
 # env_steps (a finished run is extended by rerunning with a larger --set total_steps=...).
