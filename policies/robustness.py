@@ -145,3 +145,35 @@ def write_outputs(result, out_dir, stem, title):
         f.write(markdown_table(rows, title))
     plot_matrix(rows, base + '.png', title)
     return [base + '.csv', base + '.md', base + '.png']
+
+
+def summary_markdown(tables):
+    """{env_id: rows} -> one markdown table: per perturbation, each actor's mean return and % of nominal."""
+    envs = list(tables)
+    names = []
+    for rows in tables.values():
+        names += [r['perturbation'] for r in rows if r['perturbation'] not in names]
+    lines = ['| perturbation | ' + ' | '.join(envs) + ' |', '|---|' + '---|' * len(envs)]
+    for name in names:
+        cells = []
+        for env in envs:
+            r = next((r for r in tables[env] if r['perturbation'] == name), None)
+            cells.append('' if r is None else '%.0f (%.0f %%)' % (r['mean'], r['pct_of_nominal']))
+        lines.append('| %s | %s |' % (name, ' | '.join(cells)))
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None):
+    """python -m policies.robustness summary A.csv B.csv ...: the actors' matrices side by side (markdown)."""
+    import argparse
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument('what', choices=('summary',))
+    p.add_argument('csv', nargs='+')
+    args = p.parse_args(argv)
+    tables = {os.path.splitext(os.path.basename(c))[0]: read_csv(c) for c in args.csv}
+    print(summary_markdown(tables), end='')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

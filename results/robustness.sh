@@ -1,0 +1,14 @@
+#!/usr/bin/env bash
+# Robustness matrix of every shipped actor (results/actors/*): observation noise, action delay, mass and
+# friction scaling, 5 episodes per row (seeds 0..4), into results/robustness/<env>.{csv,md,png,obs_std.json},
+# then results/robustness/summary.md (% of nominal side by side).
+# Usage: results/robustness.sh [--realtime]   (--realtime adds the rows over topics, 0 and 2 busy cores;
+#        wall-clock: about 25 minutes for the four actors, HalfCheetah and Ant 50 s per episode)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+for actor in results/actors/*/; do
+  nice -n 10 .venv/bin/detctl robustness "${actor%/}" --episodes 5 --out results/robustness "$@"
+done
+.venv/bin/python -m policies.robustness summary results/robustness/{Hopper,HalfCheetah,Ant,Humanoid}-v5.csv \
+  > results/robustness/summary.md
+cat results/robustness/summary.md
