@@ -6,8 +6,8 @@ import sys
 import pytest
 
 CHILD = r'''
-import resource, torch
-from policies.cpu import keep_freed_memory
+import ctypes, json, resource, torch
+from policies.cpu import _M_MMAP_THRESHOLD, _M_TRIM_THRESHOLD, keep_freed_memory
 def faults(cycles=40):
     before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for i in range(cycles):   # an update's pattern: a few MB-sized buffers allocated, written and freed
@@ -16,16 +16,29 @@ def faults(cycles=40):
         c = (a[:230_000] * b).sum()
         del a, b, c
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-print(keep_freed_memory(), faults(5), faults())
+def hand_back():   # glibc's fixed start-up thresholds (128 KiB): every freed MB-sized buffer goes to the kernel
+    mallopt = ctypes.CDLL(None).mallopt
+    return bool(mallopt(_M_MMAP_THRESHOLD, 128 << 10)) and bool(mallopt(_M_TRIM_THRESHOLD, 128 << 10))
+default = (faults(5), faults())[1]   # glibc as a process starts (adaptive thresholds): for the message only
+rounds = {}
+for name, apply in (('hand_back', hand_back), ('keep', keep_freed_memory)):   # kept memory would serve both
+    assert apply(), name
+    faults(5)   # settle: the first cycles after a switch fault the heap in
+    rounds[name] = [faults() for _ in range(3)]
+print(json.dumps(dict(rounds, default=default)))
 '''
 
 
 @pytest.mark.skipif(not sys.platform.startswith('linux'), reason='glibc malloc tuning: Linux only')
 def test_freed_update_buffers_are_reused_without_page_faults():
+    """The mechanism, not a machine's figure: in one process, the same allocation pattern faults its pages in
+    anew when glibc hands freed buffers back and hardly at all after keep_freed_memory. Faults from elsewhere
+    (the kernel, a busy machine) only add, so the fewest of three rounds is compared, by a wide factor. The figure for a real
+    update is benchmarks/bench_malloc_reuse.py's."""
+    import json
     out = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    applied, _warm, faults = out.stdout.split()
-    assert applied == 'True'
+    rounds = json.loads(out.stdout)
     pages_written = 40 * (900_000 + 230_000) * 4 // 4096   # ~44k pages if each cycle's memory were fresh
-    # without keep_freed_memory glibc faults ~900 of them in again here (its trims); with it, ~10
-    assert int(faults) < pages_written // 200, out.stdout
+    assert min(rounds['hand_back']) > pages_written // 4, rounds   # the pattern does fault when memory goes back
+    assert min(rounds['keep']) * 20 < min(rounds['hand_back']), rounds
