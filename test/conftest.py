@@ -12,7 +12,10 @@ import pytest
 from detctl_ros.ros_env import isolate_dds
 
 isolate_dds()  # LOCALHOST discovery + a domain reserved (fcntl lock) for this whole session
-os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+# The venv's ament index first (package://detctl_ros/... resolves to this checkout's install), then whatever a
+# sourced ROS install put there (AMENT_PREFIX_PATH=/opt/ros/jazzy).
+_prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p and p != sys.prefix]
+os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join([sys.prefix] + _prefixes)
 # Offscreen rendering (video tests) through OSMesa, but only where libosmesa6 is present: with MUJOCO_GL=osmesa
 # and no library, `import mujoco` itself fails.
 if ctypes.util.find_library('OSMesa'):

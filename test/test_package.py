@@ -37,6 +37,20 @@ def test_venv_install_registers_in_ament_index():
     assert out.returncode == 0 and 'train' in out.stdout
 
 
+def test_test_environment_finds_the_venv_install_with_ros_sourced():
+    """With a ROS install sourced (AMENT_PREFIX_PATH=/opt/ros/jazzy) the suite's environment (conftest.py) still
+    puts the venv's ament index first, so the test above and package:// names see this checkout's install."""
+    code = ('import sys; sys.path.insert(0, "test"); import conftest, os; '
+            'from ament_index_python.packages import get_package_prefix; '
+            'print(os.environ["AMENT_PREFIX_PATH"]); print(get_package_prefix("detctl_ros"))')
+    env = dict(os.environ, AMENT_PREFIX_PATH=os.pathsep.join(['/opt/ros/jazzy', sys.prefix]))
+    out = subprocess.run([sys.executable, '-c', code], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    prefix_path, found = out.stdout.split()
+    assert prefix_path.split(os.pathsep) == [sys.prefix, '/opt/ros/jazzy']   # prepended once, the rest kept
+    assert os.path.samefile(found, sys.prefix)
+
+
 def test_wheel_carries_ament_index_and_console_scripts(tmp_path):
     subprocess.run([sys.executable, '-m', 'pip', 'wheel', '-q', '--no-deps', '--no-build-isolation', REPO,
                     '-w', str(tmp_path)], check=True, timeout=300, capture_output=True)
