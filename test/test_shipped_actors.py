@@ -2,8 +2,10 @@
 episode bit for bit (on a float platform the record has a replay for; elsewhere inside the verified band,
 policies.ship.check_replay), and its recorded deployment over topics matched `detctl eval` exactly.
 
-The topic-level run itself is `results/evaluate_actors.py` (and `make demo`); here its record is checked and
-the offline half is re-run, so an actor whose weights, manifest or env drifted from what was verified fails.
+The demo's actor is also deployed here, one episode over topics (sim_bridge + policy_node, real processes,
+loopback DDS), which must return exactly what the offline evaluation returns today. The other actors' topic
+runs are `results/evaluate_actors.py`'s (their record is checked), so an actor whose weights, manifest or env
+drifted from what was verified fails.
 """
 import glob
 import json
@@ -25,6 +27,14 @@ def test_the_demo_actor_is_shipped():
     assert os.path.join(ROOT, 'results', 'actors', 'Hopper-v5') in SHIPPED
 
 
+def offline_first_episode(actor_dir, manifest, seed):
+    env = ddpg.make_eval_env(manifest)
+    try:
+        return evaluate(load_actor(actor_dir), env, 1, seed=seed)[0]
+    finally:
+        env.close()
+
+
 @pytest.mark.parametrize('actor_dir', SHIPPED, ids=os.path.basename)
 def test_shipped_actor_replays_its_verified_episode(actor_dir):
     manifest = json.load(open(os.path.join(actor_dir, 'manifest.json')))
@@ -37,13 +47,28 @@ def test_shipped_actor_replays_its_verified_episode(actor_dir):
     episodes = [line.split() for line in topics['report'] if line[:1].isdigit()]
     assert episodes and all(e[-1] == 'exact' for e in episodes), topics['report']
     # and the offline evaluation's first episode replays today
-    env = ddpg.make_eval_env(manifest)
-    try:
-        returns = evaluate(load_actor(actor_dir), env, 1, seed=verified['offline']['seed'])
-    finally:
-        env.close()
-    ok, how = check_replay(verified, returns[0], float_platform())
+    ok, how = check_replay(verified, offline_first_episode(actor_dir, manifest, verified['offline']['seed']),
+                           float_platform())
     assert ok, how
+
+
+def test_demo_actor_deployed_over_topics_returns_the_offline_episode(tmp_path):
+    """The shipped Hopper actor served by policy_node against a lockstep sim_bridge: its first episode's
+    return (the bridge's `episodes` summary) is the offline evaluation's, bit for bit, and its length 1000."""
+    from test_policy_node_lockstep import run_lockstep
+    actor_dir = os.path.join(ROOT, 'results', 'actors', 'Hopper-v5')
+    manifest = json.load(open(os.path.join(actor_dir, 'manifest.json')))
+    seed = json.load(open(os.path.join(actor_dir, 'verification.json')))['offline']['seed']
+    want = offline_first_episode(actor_dir, manifest, seed)
+    policy, bridge, probe = run_lockstep(actor_dir, 'Hopper-v5', seed, str(tmp_path), manifest.get('env_kwargs'))
+    try:
+        assert probe.spin_until(lambda: probe.episodes or not bridge.alive(), 120), bridge.text() + policy.text()
+        ep = probe.episodes[0]
+        assert ep['episode'] == 0 and ep['seed'] == seed, ep
+        assert ep['return'] == want and ep['length'] == 1000, (ep, want)
+    finally:
+        bridge.stop()
+        policy.stop()
 
 
 RECORD = {'offline': {'mean': 3469.7, 'std': 8.3, 'returns': [3466.87]}, 'replays': {'GenuineIntel/AVX512': 3466.87}}
