@@ -181,35 +181,52 @@ def cmd_robustness(args):
     return run(args)
 
 
-# name -> (add_parser, handler). Other subcommands (export, compare, record, ...) register here.
+# Every subcommand, in one place: name -> (add_parser, handler), or the module that exposes add_parser(sub)
+# and run(args). A module that fails to import is an error naming it, not a subcommand that goes missing.
 COMMANDS = {
     'train': (_add_train, cmd_train),
     'eval': (_add_eval, cmd_eval),
     'plot': (_add_plot, cmd_plot),
     'robustness': (_add_robustness, cmd_robustness),
+    'export': 'policies.export',
+    'compare': 'policies.compare',
+    'record': 'detctl_ros.record',
+    'ship': 'policies.ship',
 }
 
 
-def _register_optional():
-    """Subcommands that live in their own modules; each module exposes add_parser(sub) and run(args)."""
+class SubcommandError(RuntimeError):
+    """A subcommand's module does not load or lacks add_parser / run."""
+
+
+def subcommands(table=None):
+    """The table with each module entry resolved to its (add_parser, run); raises SubcommandError naming the
+    subcommand and module that failed."""
     import importlib
-    for name, mod in (('export', 'policies.export'), ('compare', 'policies.compare'),
-                      ('record', 'detctl_ros.record'), ('ship', 'policies.ship')):
-        if name in COMMANDS:
-            continue
-        try:
-            m = importlib.import_module(mod)
-        except ImportError:
-            continue
-        if hasattr(m, 'add_parser') and hasattr(m, 'run'):
-            COMMANDS[name] = (m.add_parser, m.run)
+    resolved = {}
+    for name, entry in (COMMANDS if table is None else table).items():
+        if isinstance(entry, str):
+            try:
+                module = importlib.import_module(entry)
+            except Exception as e:  # whatever a broken module raises (ImportError, SyntaxError, ...) is reported
+                raise SubcommandError('subcommand %r: module %s failed to import: %s: %s'
+                                      % (name, entry, type(e).__name__, e)) from e
+            if not (callable(getattr(module, 'add_parser', None)) and callable(getattr(module, 'run', None))):
+                raise SubcommandError('subcommand %r: module %s has no add_parser(sub) and run(args)' % (name, entry))
+            entry = (module.add_parser, module.run)
+        resolved[name] = entry
+    return resolved
 
 
 def main(argv=None):
-    _register_optional()
+    try:
+        commands = subcommands()
+    except SubcommandError as e:
+        print('detctl: error: %s' % e, file=sys.stderr)
+        return 2
     parser = argparse.ArgumentParser(prog='detctl', description='detctl_ros offline tools')
     sub = parser.add_subparsers(dest='command', required=True)
-    for add, _ in COMMANDS.values():
+    for add, _ in commands.values():
         add(sub)
     args = parser.parse_args(argv)
     from policies.checkpoint import CheckpointError
@@ -222,7 +239,7 @@ def main(argv=None):
             print('detctl %s: error: %s' % (args.command, e), file=sys.stderr)
             return 2
     try:
-        return COMMANDS[args.command][1](args)
+        return commands[args.command][1](args)
     except (CheckpointError, ConfigError, KeyError, OSError) as e:
         # Bad input (a wrong path, a corrupt file) is the user's to fix: one line, not a traceback.
         print('detctl %s: error: %s' % (args.command, e), file=sys.stderr)
