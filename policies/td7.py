@@ -361,7 +361,8 @@ def make_eval_env(manifest, render_mode=None):
 
 def train(cfg, on_step=None):
     """Offline training loop; checkpoints land at episode boundaries (after that episode's training burst), so a
-    resume is exact. pause_at / SIGTERM stop resumably, as in policies.ddpg.train."""
+    resume is exact. pause_at / SIGTERM stop resumably, as in policies.ddpg.train. `on_step(step, agent, buffer)`,
+    if given, is called after every env step (benchmarks time the loop with it)."""
     hp = check_config(TD7Config, cfg)
     set_training_threads(hp.threads)
     env = make_env(hp.env_id, hp.env_kwargs)
@@ -453,7 +454,7 @@ def train(cfg, on_step=None):
             obs, _ = env.reset()
         logger.progress(step, agent.updates)
         if on_step is not None:
-            on_step(step, agent)
+            on_step(step, agent, buffer)
 
     final_eval = last_eval if last_eval is not None and last_eval['step'] == step else evaluate_and_keep_best()
     final = save(os.path.join(hp.run_dir, 'final'), agent, hp, spec, step, episode, np_rng, env, rule,

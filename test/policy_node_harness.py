@@ -29,11 +29,12 @@ LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPoli
 SEC = 1_000_000_000
 
 
-def train_checkpoint(env_id, run_dir, steps=300, extra=()):
-    """A real (briefly trained) TD3 400-300 checkpoint through the public CLI; returns its directory."""
+def train_checkpoint(env_id, run_dir, steps=300, extra=(), algo='td3'):
+    """A real (briefly trained) checkpoint through the public CLI (TD3 400-300 unless `algo` says otherwise);
+    returns its directory."""
     final = os.path.join(run_dir, 'final')
     if not os.path.isdir(final):
-        cmd = [os.path.join(BIN, 'detctl'), 'train', '--algo', 'td3', '--env', env_id, '--run-dir', run_dir,
+        cmd = [os.path.join(BIN, 'detctl'), 'train', '--algo', algo, '--env', env_id, '--run-dir', run_dir,
                '--no-progress', '--set', 'total_steps=%d' % steps, '--set', 'learning_starts=%d' % (steps // 2),
                '--set', 'eval_every=1000000', '--set', 'eval_episodes=1', '--set', 'tensorboard=false',
                '--set', 'save_replay=false', *extra]
@@ -41,10 +42,10 @@ def train_checkpoint(env_id, run_dir, steps=300, extra=()):
     return final
 
 
-def ckpt_for(tmp_path_factory, env_id, seed=0, extra=()):
+def ckpt_for(tmp_path_factory, env_id, seed=0, extra=(), algo='td3'):
     """One training per checkpoint and pytest session (the directory is reused across tests and modules)."""
-    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-s%d-%d' % (env_id, seed, len(extra)))
-    return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra))
+    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-%s-s%d-%d' % (algo, env_id, seed, len(extra)))
+    return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra), algo=algo)
 
 
 class Proc(NodeProcess):

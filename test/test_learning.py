@@ -101,3 +101,17 @@ def test_eval_writes_a_video(td3_run, tmp_path):
     assert r.returncode == 0, r.stderr
     data = open(out, 'rb').read()
     assert b'ftyp' in data[:32] and len(data) > 2000
+
+
+def test_td7_solves_inverted_pendulum_from_the_cli(tmp_path):
+    """Every TD7 component on (SALE, LAP, value clipping, policy checkpoints); the served policy is the checkpoint."""
+    run = str(tmp_path / 'run')
+    r = _detctl('train', '--algo', 'td7', '--env', 'InvertedPendulum-v5', '--run-dir', run, '--no-progress',
+                '--set', 'save_replay=false', '--set', 'tensorboard=false')
+    assert r.returncode == 0, r.stderr[-3000:]
+    m = json.load(open(os.path.join(run, 'final', 'manifest.json')))
+    assert m['algo'] == 'td7' and all(m['config'][k] for k in ('sale', 'lap', 'value_clipping', 'policy_checkpoints'))
+    assert m['eval']['mean'] >= 950, m['eval']
+    r = _detctl('eval', os.path.join(run, 'best'), '--episodes', '5', '--seed', '7', '--json')
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1])['mean'] >= 950

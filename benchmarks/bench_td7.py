@@ -1,0 +1,228 @@
+"""The reference TD7 (sfujim/TD7) vs detctl's TD7 on Hopper-v5, side by side in one invocation.
+
+The reference is not vendored: pass the path of a checkout of https://github.com/sfujim/TD7 (its TD7.py and
+buffer.py are imported from there and driven on Gymnasium by a small adapter below). Both run TD7's published
+hyper-parameters (256-wide networks, batch 256, zs_dim 256, LAP, value clipping, target refresh every 250
+updates), one update per env step after `--learning-starts` uniform random steps (policy checkpoints off on
+both sides: the reference then trains every step, and the number of updates per env step is the same), the same
+torch thread count and the same number of env steps. Each run is its own subprocess.
+
+Reported per run: steady env steps/s (wall) and per CPU-second, update-only rate on a full buffer, and the
+update-only rate as a % of the fp32 matmul ceiling measured in the same invocation at the update's shapes
+(FLOPs counted by `update_flops`). Per-CPU-second figures are the ones to compare on a shared machine.
+
+Run:  .venv/bin/python benchmarks/bench_td7.py --reference /path/to/TD7 --threads 1 2 [--steps 1500]
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+ENV_ID = 'Hopper-v5'
+OBS, ACT, H, ZS, BATCH = 11, 3, 256, 256, 256
+
+
+def update_flops(obs=OBS, act=ACT, h=H, zs=ZS, batch=BATCH, policy_delay=2):
+    """Multiply-adds x2 of one TD7 update (what the products need, counted per layer):
+    encoder: f(s') forward; f(s), g(zs, a) forward + weight and input grads;
+    critic target: f_target(s'), target actor, g_target, twin target critics, f_fixed(s), g_fixed forward;
+    critic: twin forward + weight grads + hidden input grads;
+    actor (every policy_delay): actor forward + weight grads + hidden input grads, g_fixed and twin critics
+    forward + input grads."""
+    f = [(obs, h), (h, h), (h, zs)]
+    g = [(zs + act, h), (h, h), (h, zs)]
+    pi = [(obs, h), (h + zs, h), (h, h), (h, act)]
+    q = [(obs + act, h), (h + 2 * zs, h), (h, h), (h, 1)]
+    fwd = lambda ls: sum(2 * a * b for a, b in ls)
+    dx = lambda ls: sum(2 * a * b for a, b in ls[1:])
+    encoder = fwd(f) + (2 * fwd(f) + dx(f)) + (2 * fwd(g) + dx(g))
+    target = fwd(f) + fwd(pi) + fwd(g) + 2 * fwd(q) + fwd(f) + fwd(g)
+    critic = 2 * (2 * fwd(q) + dx(q))
+    actor = (2 * fwd(pi) + dx(pi)) + 2 * fwd(g) + 2 * 2 * fwd(q)
+    return batch * (encoder + target + critic + actor / policy_delay)
+
+
+class Clock:
+    def __init__(self, learning_starts, warmup, steps):
+        self.marks = {learning_starts + warmup: 'warm', learning_starts + warmup + steps: 'end'}
+        self.t = {}
+
+    def __call__(self, step, updates):
+        name = self.marks.get(step)
+        if name:
+            self.t[name] = (time.perf_counter(), time.process_time(), updates)
+
+    def report(self, steps):
+        (tw, cw, uw), (te, ce, ue) = self.t['warm'], self.t['end']
+        return {'steps_per_s': steps / (te - tw), 'steps_per_cpu_s': steps / (ce - cw),
+                'updates_per_s': (ue - uw) / (te - tw)}
+
+
+def _time_updates(fn, n):
+    fn()
+    t, c = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - t), n / (time.process_time() - c)
+
+
+def child_reference(args):
+    """The adapter: Gymnasium's step/reset API around the reference agent (it was written for old gym)."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    torch.set_num_threads(args.threads)
+    sys.path.insert(0, os.path.abspath(args.reference))
+    import TD7 as reference   # noqa: N813 -- the reference module's own name
+    env = gym.make(ENV_ID)
+    torch.manual_seed(0)
+    np.random.seed(0)
+    agent = reference.Agent(OBS, ACT, float(env.action_space.high[0]))
+    clock = Clock(args.learning_starts, args.warmup, args.steps)
+    obs, _ = env.reset(seed=0)
+    for t in range(1, args.total + 1):
+        act = agent.select_action(np.array(obs)) if t > args.learning_starts else env.action_space.sample()
+        next_obs, rew, terminated, truncated, _ = env.step(act)
+        agent.replay_buffer.add(obs, act, next_obs, rew, float(terminated))
+        obs = next_obs
+        if t > args.learning_starts:
+            agent.train()
+        if terminated or truncated:
+            obs, _ = env.reset()
+        clock(t, agent.training_steps)
+    out = clock.report(args.steps)
+    out['update_only_per_s'], out['update_only_per_cpu_s'] = _time_updates(agent.train, args.update_reps)
+    return out
+
+
+def child_ours(args):
+    import torch
+    torch.set_num_threads(args.threads)
+    from policies import td7
+    from policies.config import load_config
+    cfg = load_config('td7', ENV_ID, None, [
+        'learning_starts=%d' % args.learning_starts, 'policy_checkpoints=false', 'threads=%d' % args.threads,
+        'eval_every=%d' % (10 * args.total), 'eval_episodes=1', 'checkpoint_every=%d' % (10 * args.total),
+        'save_replay=false', 'tensorboard=false', 'progress=false', 'keep_best=false',
+        'total_steps=%d' % args.total, 'buffer_size=%d' % args.total])
+    clock = Clock(args.learning_starts, args.warmup, args.steps)
+    seen = {}
+
+    def on_step(step, agent, buffer):
+        seen.update(agent=agent, buffer=buffer)
+        clock(step, agent.updates)
+
+    with tempfile.TemporaryDirectory() as d:
+        cfg.update(run_dir=d, command='bench')
+        td7.train(cfg, on_step=on_step)
+    out = clock.report(args.steps)
+    agent, buffer = seen['agent'], seen['buffer']
+    out['update_only_per_s'], out['update_only_per_cpu_s'] = _time_updates(lambda: agent.train_step(buffer),
+                                                                            args.update_reps)
+    # LAP's share: a draw and a priority write at 1M entries
+    from policies.lap import LAPReplay
+    big = LAPReplay(1_000_000, OBS, ACT, seed=0)
+    big.size = big.capacity
+    big.tree.load_leaves(torch.rand(big.capacity, generator=torch.Generator().manual_seed(0)).double().numpy() + 1)
+    p = torch.rand(BATCH).double() + 1
+
+    def lap_cycle():
+        big.sample(BATCH)
+        big.update_priority(p)
+    lap_rate, _ = _time_updates(lap_cycle, 200)
+    out['lap_ms_at_1M'] = 1e3 / lap_rate
+    return out
+
+
+def child_ceiling(args):
+    import torch
+    torch.set_num_threads(args.threads)
+    out = {}
+    shapes = {'hidden': (BATCH, H, H), 'critic_in': (BATCH, H + 2 * ZS, H)}
+    for label, (m, k, n) in shapes.items():
+        a, b = torch.randn(m, k), torch.randn(k, n)
+        torch.mm(a, b)
+        best_cpu = float('inf')
+        for _ in range(5):
+            c = time.process_time()
+            for _ in range(200):
+                torch.mm(a, b)
+            best_cpu = min(best_cpu, (time.process_time() - c) / 200 / args.threads)
+        out['fp32_%s_cpu_gflops' % label] = 2 * m * k * n / best_cpu / 1e9
+    return out
+
+
+def child(args):
+    out = {'reference': child_reference, 'ours': child_ours, 'ceiling': child_ceiling}[args.child](args)
+    print('RESULT ' + json.dumps(out), flush=True)
+
+
+def run_child(args, name, threads):
+    cmd = [sys.executable, os.path.abspath(__file__), '--child', name, '--threads', str(threads),
+           '--steps', str(args.steps), '--warmup', str(args.warmup), '--learning-starts', str(args.learning_starts),
+           '--update-reps', str(args.update_reps), '--reference', args.reference]
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads), PYTHONPATH=ROOT)
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    for line in p.stdout.splitlines():
+        if line.startswith('RESULT '):
+            return json.loads(line[len('RESULT '):])
+    raise SystemExit('%s (threads=%d) failed:\n%s\n%s' % (name, threads, p.stdout[-2000:], p.stderr[-4000:]))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--reference', required=True, help='path of a checkout of sfujim/TD7 (TD7.py, buffer.py)')
+    ap.add_argument('--threads', type=int, nargs='+', default=[1, 2])
+    ap.add_argument('--steps', type=int, default=1500, help='measured env steps (after learning starts + warm-up)')
+    ap.add_argument('--warmup', type=int, default=100)
+    ap.add_argument('--learning-starts', type=int, default=3000)
+    ap.add_argument('--update-reps', type=int, default=100)
+    ap.add_argument('--json', help='also write all numbers here')
+    ap.add_argument('--child', help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    args.total = args.learning_starts + args.warmup + args.steps
+    if args.child:
+        args.threads = args.threads[0]
+        return child(args)
+    if not os.path.exists(os.path.join(args.reference, 'TD7.py')):
+        raise SystemExit('bench_td7: %s has no TD7.py (pass a checkout of sfujim/TD7)' % args.reference)
+    from detctl_ros.ros_env import isolate_dds
+    isolate_dds()
+    flops = update_flops()
+    print('TD7 %s, published settings, 1 update/step after %d random steps, warm-up %d, measured %d steps; '
+          '%.3f GFLOP/update' % (ENV_ID, args.learning_starts, args.warmup, args.steps, flops / 1e9))
+    print('load average at start: %s' % ' '.join('%.1f' % x for x in os.getloadavg()))
+    everything = {'flops_per_update': flops, 'args': vars(args), 'runs': {}}
+    for threads in args.threads:
+        ceil = run_child(args, 'ceiling', threads)
+        runs = {name: run_child(args, name, threads) for name in ('reference', 'ours')}
+        everything['runs'][threads] = {'ceiling': ceil, **runs}
+        # the ceiling at the update's mix of shapes: the slower of its two product shapes (conservative)
+        ceiling_updates = min(ceil.values()) * 1e9 / flops
+        print('\n== %d thread(s) ==  fp32 matmul GFLOP/s per CPU-s (x threads): 256x256@256x256 %.0f, '
+              '256x768@768x256 %.0f -> ceiling %.1f updates per CPU-s' % (
+                  threads, ceil['fp32_hidden_cpu_gflops'], ceil['fp32_critic_in_cpu_gflops'], ceiling_updates))
+        print('%-10s %8s %6s %9s %6s %9s %6s %10s %6s %7s' % (
+            'run', 'steps/s', 'x ref', 'st/cpu-s', 'x ref', 'upd/cpu-s', 'x ref', 'upd/s wall', '%ceil', 'LAP ms'))
+        ref = runs['reference']
+        for name in ('reference', 'ours'):
+            r = runs[name]
+            pct = 100 * r['update_only_per_cpu_s'] * threads / ceiling_updates
+            print('%-10s %8.1f %5.2fx %9.1f %5.2fx %9.1f %5.2fx %10.1f %5.0f%% %7s' % (
+                name, r['steps_per_s'], r['steps_per_s'] / ref['steps_per_s'], r['steps_per_cpu_s'],
+                r['steps_per_cpu_s'] / ref['steps_per_cpu_s'], r['update_only_per_cpu_s'],
+                r['update_only_per_cpu_s'] / ref['update_only_per_cpu_s'], r['update_only_per_s'], pct,
+                '%.2f' % r['lap_ms_at_1M'] if 'lap_ms_at_1M' in r else '-'))
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump(everything, f, indent=2)
+
+
+if __name__ == '__main__':
+    main()
