@@ -2,9 +2,11 @@
 
 "hot" calls back to back; "cold" sleeps 0.7 ms between calls, as a control loop does between two states
 (caches and the core's state are then no longer warm, which on this machine costs several times the hot
-time). Both in the same invocation, one thread, the shipped Hopper 400-300 actor by default.
+time). Both in the same invocation, one thread, the shipped Hopper 400-300 actor by default; several
+checkpoints are measured one after the other (e.g. a TD3 and a TD7 policy, whose served forward also runs its
+state encoder).
 
-    .venv/bin/python benchmarks/bench_actor_forward.py [--checkpoint results/actors/Hopper-v5] [--calls 2000]
+    .venv/bin/python benchmarks/bench_actor_forward.py [--checkpoint results/actors/Hopper-v5 ...] [--calls 2000]
 """
 import argparse
 import os
@@ -20,20 +22,26 @@ sys.path.insert(0, REPO)
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument('--checkpoint', default=os.path.join(REPO, 'results', 'actors', 'Hopper-v5'))
+    ap.add_argument('--checkpoint', nargs='+', default=[os.path.join(REPO, 'results', 'actors', 'Hopper-v5')])
     ap.add_argument('--calls', type=int, default=2000)
     args = ap.parse_args()
     torch.set_num_threads(1)
+    for path in args.checkpoint:
+        measure(path, args.calls)
+
+
+def measure(path, calls):
     from policies.actor import load_actor
-    actor = load_actor(args.checkpoint)
-    obs = np.random.default_rng(0).normal(size=(args.calls, actor.obs_dim))
+    actor = load_actor(path)
+    obs = np.random.default_rng(0).normal(size=(calls, actor.obs_dim))
 
     def torch_forward(o):
         with torch.inference_mode():
             return actor.network(torch.from_numpy(o.astype(np.float32)).unsqueeze(0))[0].numpy().astype(np.float64)
 
-    print('actor %s, hidden %s, 1 thread, %d calls each' % (
-        args.checkpoint, actor.manifest['networks']['actor']['hidden'], args.calls))
+    served = actor.manifest['networks'][actor.manifest.get('serve', {}).get('network', 'actor')]
+    print('%s actor %s, %s, hidden %s, 1 thread, %d calls each' % (
+        actor.manifest['algo'], path, served['type'], served['hidden'], calls))
     res = {}
     for name, f in (('numpy (served)', actor.act), ('torch module', torch_forward)):
         for mode in ('hot', 'cold'):
