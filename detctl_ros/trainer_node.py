@@ -42,6 +42,12 @@ def transitions_topic(source):
     return service_name(source, 'transitions')
 
 
+def ack_key_suffix(run_dir):
+    """The run directory's short hash: what tells two trainers of one node name apart on transitions_ack."""
+    import hashlib
+    return hashlib.sha256(os.path.abspath(run_dir).encode()).hexdigest()[:12]
+
+
 def service_name(source, name):
     return source.rstrip('/') + '/' + name if source.strip('/') else name
 
@@ -129,6 +135,9 @@ class TrainerNode(Node):
         # <source>/transitions_ack), so a starved trainer loses nothing; the beat says we are alive
         self.acks = transition_msg.Acknowledger(self, {s: service_name(s, 'transitions_ack') for s in self.sources},
                                                 subscriptions=subs)
+        # one identity per run directory, not per process: a trainer restarted after a crash (kill -9) replaces
+        # its predecessor's last acknowledgement at once, instead of being held back by it until ack_timeout
+        self.acks.key = '%s#%s' % (self.get_fully_qualified_name(), ack_key_suffix(self.run_dir))
         wall_timer(self, 0.1, self.acks.beat)
         wall_timer(self, p('diagnostics_period'), self.publish_diagnostics)
         self.max_update_lag = int(p('max_update_lag'))

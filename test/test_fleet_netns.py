@@ -27,7 +27,7 @@ import pytest
 import netns
 from fleet_probe import Watched
 from node_process import BIN
-from trainer_harness import ENV_ID, SMALL, bridge, bridge_status, explorer, trainer, trainer_status
+from trainer_harness import SMALL, Proc, bridge, bridge_status, explorer, trainer, trainer_status
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PROBE = [sys.executable, os.path.join(HERE, 'fleet_probe.py')]
@@ -37,6 +37,9 @@ OBS, ACT = 4, 1                       # InvertedPendulum
 WIDTH = 2 * OBS + ACT + 1 + 7         # a transition message: obs action reward next_obs + 7 scalars
 INDEX, SESSION = WIDTH - 3, WIDTH - 1
 ACK_TIMEOUT = 60.0                    # how long the bridges wait for a trainer that vanished
+# how far a bridge runs ahead of the trainer's acknowledgements: small enough that a 5 s cut reaches it even
+# on a loaded machine (a bridge steps 50+/s here), far below the 1000 samples DDS keeps to repair with
+WINDOW = 100
 SETS = [s for s in SMALL if not s.startswith('learning_starts')] + ['learning_starts=300']
 FIGURES = {}
 
@@ -101,12 +104,12 @@ class Fleet:
         return self.hosts.track(factory(*args, prefix=self.hosts.prefix(host), **kw))
 
     def start_trainer(self):
-        return self.on('c', trainer, self.tmp, self.run, sources=list(SOURCES), sets=SETS, checkpoint_every=100,
+        return self.on('c', trainer, self.tmp, self.run, sources=list(SOURCES), sets=SETS, checkpoint_every=25,
                        keep_checkpoints=0, persist_period=3.0, seed=0)
 
     def start_bridge(self, src, seed):
         return self.on(LAYOUT[src], bridge, self.tmp, ns=src, seed=seed, wait_for_consumers=1,
-                       ack_timeout=ACK_TIMEOUT, diagnostics_period=0.5)
+                       ack_timeout=ACK_TIMEOUT, transitions_window=WINDOW, diagnostics_period=0.5)
 
     def procs(self):
         return [self.probe, self.trainer, *self.bridges.values(), *self.explorers.values()]
@@ -218,26 +221,30 @@ def test_hosts_are_isolated_and_a_pulled_cable_stops_dds(tmp_path):
 
 def test_link_down_5s_loses_nothing_and_explorers_follow_the_newest_actor(fleet):
     a_sources = [s for s in SOURCES if LAYOUT[s] == 'a']
-    holds0 = {s: fleet.br(s, 'ack_holds') for s in a_sources}
+    held0 = {s: fleet.watch.value(bridge_status(s), 'ack_hold_s', float) for s in a_sources}
     ckpt0 = fleet.tr('updates')
     fleet.hosts.link('a', up=False)
     down = time.monotonic()
     time.sleep(1.0)
-    frozen = {s: fleet.tr('received', s) for s in a_sources}
+    # what crossed the link, as the probe on host c hears it (the trainer's own count still grows a while:
+    # it takes in what had queued before the cut)
+    heard = lambda: {s: len(fleet.rows(s)) for s in a_sources}  # noqa: E731
+    frozen = heard()
     time.sleep(4.0)
-    during = {s: fleet.tr('received', s) for s in a_sources}
+    during = heard()
     announced = fleet.watch.value(trainer_status(), 'last_checkpoint', str)
     fleet.hosts.link('a', up=True)
     up = time.monotonic()
-    # host b went on feeding the trainer, which went on learning: a newer actor was announced while a was cut off
-    assert during == frozen, (frozen, during)
-    # recovered: every source of host a flowing again past where it stood
+    assert during == frozen, ('transitions crossed a pulled cable', frozen, during)
+    # recovered: the trainer has everything published before the cut, and new transitions on top
     assert until(lambda: all(fleet.tr('received', s) > during[s] for s in a_sources), 30, fleet.procs()), fleet.dump()
     recover = time.monotonic() - up
+    # host b went on feeding the trainer, which went on learning: a newer actor was announced while a was cut off
     newest = int(re.search(r'actor-(\d+)', announced).group(1))
-    assert newest > ckpt0 - 100, (announced, ckpt0)
-    # the bridges held (flow control), rather than run on past what the trainer could still be sent
-    assert until(lambda: all(fleet.br(s, 'ack_holds') > holds0[s] for s in a_sources), 10), fleet.dump()
+    assert newest > ckpt0, (announced, ckpt0)
+    # the bridges held (flow control) most of the cut, rather than run on past what could still be sent
+    held = lambda: {s: fleet.watch.value(bridge_status(s), 'ack_hold_s', float) - held0[s] for s in a_sources}  # noqa
+    assert until(lambda: all(v >= 1.0 for v in held().values()), 10), (held(), fleet.dump())
 
     # explorers of host a resume with an actor at least as new as the one announced while they were cut off
     def followed(src):
@@ -251,7 +258,7 @@ def test_link_down_5s_loses_nothing_and_explorers_follow_the_newest_actor(fleet)
     assert fleet.tr('rejected_duplicate') == 0
     FIGURES['link_down_5s'] = {'lost': sum(state['sources'][s]['missing'] for s in SOURCES),
                                'recover_s': round(recover, 2), 'outage_s': round(up - down, 2),
-                               'held_steps': {s: fleet.br(s, 'ack_holds') - holds0[s] for s in a_sources}}
+                               'held_s': {s: round(v, 2) for s, v in held().items()}}
 
 
 def test_kill9_of_a_bridge_is_a_restart_and_the_others_lose_nothing(fleet):
@@ -288,12 +295,12 @@ def test_kill9_of_the_trainer_fleet_waits_restart_resumes_nothing_twice(fleet):
     fleet.trainer.p.send_signal(signal.SIGKILL)
     fleet.trainer.p.wait(10)
     killed = time.monotonic()
-    idx0 = {s: fleet.br(s, 'index') for s in SOURCES}
-    time.sleep(4.0)
-    idx1 = {s: fleet.br(s, 'index') for s in SOURCES}
-    # the fleet waits: each bridge stops within its window of what the dead trainer took
+    # the fleet waits: each bridge stops within its window of what the dead trainer acknowledged last
     assert until(lambda: all(fleet.br(s, 'held_for_consumer') == 1 for s in SOURCES), 10), fleet.dump()
-    assert all(idx1[s] - idx0[s] <= 500 for s in SOURCES), (idx0, idx1)
+    time.sleep(1.0)
+    idx0 = {s: fleet.br(s, 'index') for s in SOURCES}
+    time.sleep(2.0)
+    assert {s: fleet.br(s, 'index') for s in SOURCES} == idx0, fleet.dump()
     fleet.trainer = fleet.start_trainer()
     restart = time.monotonic()
     assert until(lambda: 'resumed from' in fleet.trainer.text(), 120, [fleet.trainer]), fleet.trainer.text()[-3000:]
@@ -322,3 +329,27 @@ def test_kill9_of_the_trainer_fleet_waits_restart_resumes_nothing_twice(fleet):
         lost += st['missing']
     FIGURES['kill9_trainer'] = {'lost': lost, 'persisted_replay': persisted, 'recover_s': round(recover, 2),
                                 'killed_to_restart_s': round(restart - killed, 2)}
+
+
+def test_lockstep_across_hosts_is_bit_exact_with_detctl_eval(fleet):
+    """policy_node on host a serves the bridge on host b over the link: the episode's return is exactly
+    `detctl eval`'s. The two hosts' clocks are not one clock in general, so the bridge is given the
+    clock_skew_tolerance a user sets across hosts (here 0.05 s: NTP-synchronised machines on one LAN)."""
+    import shutil
+    from test_policy_node_lockstep import detctl_eval
+    ckpt = os.path.join(fleet.tmp, 'eval-actor')
+    shutil.copytree(fleet.latest, ckpt)  # the newest actor, kept still while it is served
+    seed = 7
+    want_ret, want_len = detctl_eval(ckpt, seed)
+    policy = fleet.on('a', Proc, 'policy_node', params={'checkpoint': ckpt}, ns='/eval', log_dir=fleet.tmp,
+                      name='eval-policy')
+    t0 = time.monotonic()
+    sim = fleet.on('b', bridge, fleet.tmp, ns='/eval', seed=seed, clock_skew_tolerance=0.05)
+    assert until(lambda: fleet.watch.episodes('/eval'), 120, [policy, sim]), sim.text()[-2000:] + policy.text()[-2000:]
+    ep = fleet.watch.episodes('/eval')[0]
+    sim.stop()
+    policy.stop()
+    assert ep['episode'] == 0 and ep['seed'] == seed, ep
+    assert (ep['length'], ep['return']) == (want_len, want_ret), (ep, want_ret, want_len)
+    FIGURES['lockstep_across_hosts'] = {'return': ep['return'], 'detctl_eval': want_ret, 'length': ep['length'],
+                                        'episode_wall_s': round(time.monotonic() - t0, 2)}
