@@ -20,7 +20,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402
+from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402 - importable once sys.path names the checkout
 
 
 def cpu_seconds(pid):
@@ -95,7 +95,8 @@ def responder(args):
     n = st['n'] - st.get('n_w', 0)
     cpu_r, cpu_b = time.process_time(), cpu_seconds(args.bridge_pid)
     rtt = np.array(st['rtt']) * 1e6
-    out = {'env': args.env, 'responder': args.responder_loop, 'steps': n, 'steps_per_s': n / (t1 - st['tw']) if st.get('tw') else 0.0,
+    out = {'env': args.env, 'responder': args.responder_loop, 'steps': n,
+           'steps_per_s': n / (t1 - st['tw']) if st.get('tw') else 0.0,
            'rtt_p50_us': float(np.percentile(rtt, 50)) if len(rtt) else None,
            'rtt_p99_us': float(np.percentile(rtt, 99)) if len(rtt) else None,
            'bridge_cpu_us_per_step': (cpu_b - st['cpu_w'][1]) / max(n, 1) * 1e6 if st.get('tw') else None,
@@ -140,7 +141,8 @@ def main():
         print(r.stdout, r.stderr, file=sys.stderr)
         return 1
     res = json.loads(r.stdout.strip().splitlines()[-1])
-    print(f"sim_bridge lockstep {res['env']}, {res['responder']} responder (ROS_DOMAIN_ID={dom}): {res['steps']} steps, "
+    print(f"sim_bridge lockstep {res['env']}, {res['responder']} responder (ROS_DOMAIN_ID={dom}): "
+          f"{res['steps']} steps, "
           f"{res['steps_per_s']:.0f} steps/s, round trip p50 {res['rtt_p50_us']:.0f} us, "
           f"p99 {res['rtt_p99_us']:.0f} us; CPU per step: bridge {res['bridge_cpu_us_per_step']:.0f} us, "
           f"responder {res['responder_cpu_us_per_step']:.0f} us (load average {res['load_average']:.1f})")

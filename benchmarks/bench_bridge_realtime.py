@@ -15,7 +15,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402
+from detctl_ros.ros_env import isolate_dds, stop_process_group  # noqa: E402 - importable once sys.path names the checkout
 
 KEYS = ('realtime_factor', 'realtime_factor_total', 'period_overruns', 'steps_dropped', 'tick_late_p50_ms',
         'tick_late_max_ms', 'steps')

@@ -34,7 +34,7 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 BIN = os.path.dirname(sys.executable)
 
-from detctl_ros.ros_env import isolate_dds  # noqa: E402
+from detctl_ros.ros_env import isolate_dds  # noqa: E402 - importable once sys.path names the checkout
 
 
 def cpu_seconds(pid):

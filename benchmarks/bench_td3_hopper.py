@@ -156,7 +156,8 @@ def child_ceiling(args):
     torch.set_num_threads(args.threads)
     out = {}
     for name, dtype in (('fp32', torch.float32), ('bf16', torch.bfloat16)):
-        for label, (m, k, n), max_reps in (('shape', (BATCH, HIDDEN[0], HIDDEN[1]), 400), ('peak', (2048, 2048, 2048), 8)):
+        for label, (m, k, n), max_reps in (('shape', (BATCH, HIDDEN[0], HIDDEN[1]), 400),
+                                           ('peak', (2048, 2048, 2048), 8)):
             if name == 'bf16' and label == 'peak' and not cpu_has_fast_bf16():
                 # Emulated bf16 (no AMX): one 2048^3 product took ~1 min on an AMD Zen 3 core. Not a ceiling.
                 out['bf16_peak_gflops'] = out['bf16_peak_cpu_gflops'] = None

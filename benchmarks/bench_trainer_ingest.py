@@ -35,7 +35,7 @@ import time
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
-from detctl_ros.ros_env import isolate_dds  # noqa: E402
+from detctl_ros.ros_env import isolate_dds  # noqa: E402 - importable once sys.path names the checkout
 
 BIN = os.path.dirname(sys.executable)
 ENV_ID = 'InvertedPendulum-v5'

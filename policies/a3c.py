@@ -267,8 +267,8 @@ def train(cfg):
     updates = ctx.Value('l', 0)
     episodes = ctx.Queue()
     stop = ctx.Event()
-    procs = [ctx.Process(target=worker, args=(r, cfg, spec, shared, opt, global_step, updates, episodes, stop), daemon=True)
-             for r in range(int(cfg['workers']))]
+    procs = [ctx.Process(target=worker, args=(r, cfg, spec, shared, opt, global_step, updates, episodes, stop),
+                         daemon=True) for r in range(int(cfg['workers']))]
     for p in procs:
         p.start()
 

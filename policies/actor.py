@@ -7,8 +7,8 @@ return over topics equals the offline one exactly.
 For the MLP actors policies.networks.Actor builds, `act` runs the layers as float32 numpy (BLAS gemv):
 at batch 1 the per-op dispatch of torch costs more than the arithmetic (p50 12.5 vs 70.7 us through the
 torch module for the 400-300 Hopper actor on a warm core here, 27.8 vs 141.6 us on a cold one, the usual case
-in a control loop that sleeps between states; benchmarks/bench_actor_forward.py). Other networks run through torch. Either way the result is deterministic; numpy's gemv
-gave identical bytes with BLAS at 1 and 2 threads.
+in a control loop that sleeps between states; benchmarks/bench_actor_forward.py). Other networks run through
+torch. Either way the result is deterministic; numpy's gemv gave identical bytes with BLAS at 1 and 2 threads.
 """
 import numpy as np
 import torch
@@ -24,7 +24,7 @@ def numpy_plan(network):
     if type(network) is not Actor or any(t.dtype != torch.float32 or t.device.type != 'cpu'
                                          for t in (*network.parameters(), *network.buffers())):
         return None
-    view = lambda t: t.detach().numpy()  # noqa: E731
+    view = lambda t: t.detach().numpy()
     layers = []
     for m in network.net:
         if type(m) is nn.Linear:
@@ -37,7 +37,7 @@ def numpy_plan(network):
 
 
 def _linear(m):
-    view = lambda t: t.detach().numpy()  # noqa: E731 -- a one-line view, shared memory with the parameter
+    view = lambda t: t.detach().numpy()  # a one-line view, shared memory with the parameter
     return view(m.weight), view(m.bias)
 
 

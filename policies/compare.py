@@ -102,7 +102,8 @@ def table(rows, last):
         final = '-' if r['final_mean'] is None else '%.1f +- %.1f' % (r['final_mean'], r['final_std'])
         lines.append('| %s | %s | %s | %d | %d | %s | %s | %s | %s |' % (
             r['algo'], 'deterministic' if r['deterministic'] else 'stochastic (eval: mean action)', r['env_id'],
-            r['budget'], r['steps'], final, _fmt(r['best_eval']), _fmt(r['last_train']), _fmt(r['steps_per_s'], '%.0f')))
+            r['budget'], r['steps'], final, _fmt(r['best_eval']), _fmt(r['last_train']),
+            _fmt(r['steps_per_s'], '%.0f')))
     return '\n'.join(lines)
 
 

@@ -408,7 +408,8 @@ def train(cfg):
     logger.close()
     human = atari.human_scores(cfg['env_id'])
     score = ('eval %.1f +- %.1f over %d episodes (eps %.3f)' % (
-        final_eval['mean'], final_eval['std'], final_eval['episodes'], cfg['eval_epsilon'])) if final_eval else 'no eval'
+        final_eval['mean'], final_eval['std'], final_eval['episodes'], cfg['eval_epsilon'])
+    ) if final_eval else 'no eval'
     print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s, %d updates), %s%s -> %s' % (
         cfg['algo'], cfg['env_id'], steps, train_wall, steps / max(train_wall, 1e-9), agent.updates, score,
         '; human: seed %.1f, Nature %.1f' % (human['seed_human'], human['nature_human']) if human else '', final))

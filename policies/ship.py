@@ -14,7 +14,8 @@ def ship_actor(src, out, extra_manifest=None):
     m = {k: v for k, v in manifest.items() if k not in ('tensors', 'weights_sha256', 'files', 'format', 'version')}
     m['networks'] = {serve: manifest['networks'][serve]}
     m['resumable'] = False
-    m['shipped_from'] = {'checkpoint': os.path.relpath(os.path.abspath(src)), 'weights_sha256': manifest['weights_sha256'],
+    m['shipped_from'] = {'checkpoint': os.path.relpath(os.path.abspath(src)),
+                         'weights_sha256': manifest['weights_sha256'],
                          'git_commit': manifest.get('git_commit'), 'command': manifest.get('command')}
     m.update(extra_manifest or {})
     return ckpt.save_checkpoint(out, keep, m)

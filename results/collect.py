@@ -11,7 +11,8 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-SEED = {'Hopper-v5': ('3570.95', 'DDPG, hard sync C=50'), 'HalfCheetah-v5': ('7097.35', 'delayed DDPG + smoothing + wd'),
+SEED = {'Hopper-v5': ('3570.95', 'DDPG, hard sync C=50'),
+        'HalfCheetah-v5': ('7097.35', 'delayed DDPG + smoothing + wd'),
         'Ant-v5': ('1468.96', 'DDPG'), 'Humanoid-v5': ('3614.43', 'delayed DDPG + smoothing')}
 ANCHORS = {'Hopper-v5': 'TD3 paper 3564, Zoo 3606, CleanRL 3135', 'HalfCheetah-v5': 'TD3 paper 9637, Zoo 9656',
            'Ant-v5': 'TD3 paper 4372, Zoo 5813', 'Humanoid-v5': 'Zoo TD3 5567 (2M), CleanRL 5035'}
@@ -35,7 +36,8 @@ MARKER = '<!-- collect.py output -->'
 
 
 def table():
-    out = ['| env | ours (deterministic, mean ± std, episodes) | algo | env steps | seed report | public anchors | target |',
+    out = ['| env | ours (deterministic, mean ± std, episodes) | algo | env steps | seed report | public anchors '
+           '| target |',
            '|---|---|---|---|---|---|---|']
     for env, m in rows():
         seed, seed_how = SEED[env]

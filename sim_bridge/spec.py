@@ -114,7 +114,7 @@ def action_spec_from_model(model, action_space=None):
     else:
         low, high = [r[0] for r in ctrl_range], [r[1] for r in ctrl_range]
     # JSON has no infinity: unbounded entries are written as null.
-    fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+    fin = lambda v: v if math.isfinite(v) else None
     return {
         'joints': joints, 'actuators': actuators, 'gear': gear,
         'ctrl_range': [[fin(lo), fin(hi)] for lo, hi in ctrl_range],
@@ -187,7 +187,7 @@ def _gym_elements(env):
         vel = [_with(e, clip=list(clip)) for e in qv] if clip else qv
         els = qp[skip:] + vel
         # v5 attribute names; v4 envs (where they differ) get their v4 meaning through getattr defaults
-        flag = lambda name, default=True: bool(getattr(u, name, default))  # noqa: E731
+        flag = lambda name, default=True: bool(getattr(u, name, default))
         if cls == 'AntEnv' and flag('_include_cfrc_ext_in_observation', flag('_use_contact_forces', False)):
             lo, hi = u._contact_force_range
             els += [_with(e, clip=[lo, hi]) for e in _body_rows(m, 'cfrc_ext', 6)]

@@ -13,7 +13,8 @@ def test_defaults_then_env_then_profile_then_set():
 
 def test_seed_profiles_carry_the_report_settings():
     hop = load_config('ddpg', 'Hopper-v5', 'seed')
-    assert (hop['target_sync'], hop['hard_sync_every'], hop['batch_size'], hop['buffer_size']) == ('hard', 50, 64, 100000)
+    assert (hop['target_sync'], hop['hard_sync_every'], hop['batch_size'], hop['buffer_size']) == \
+        ('hard', 50, 64, 100000)
     assert not hop['twin_critics'] and hop['policy_delay'] == 1
     hc = load_config('ddpg', 'HalfCheetah-v5', 'seed')
     assert hc['critic_weight_decay'] == 0.005 and hc['smoothing_noise'] == 0.01 and hc['policy_delay'] == 2

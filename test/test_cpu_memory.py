@@ -33,8 +33,8 @@ print(json.dumps(dict(rounds, default=default)))
 def test_freed_update_buffers_are_reused_without_page_faults():
     """The mechanism, not a machine's figure: in one process, the same allocation pattern faults its pages in
     anew when glibc hands freed buffers back and hardly at all after keep_freed_memory. Faults from elsewhere
-    (the kernel, a busy machine) only add, so the fewest of three rounds is compared, by a wide factor. The figure for a real
-    update is benchmarks/bench_malloc_reuse.py's."""
+    (the kernel, a busy machine) only add, so the fewest of three rounds is compared, by a wide factor. The
+    figure for a real update is benchmarks/bench_malloc_reuse.py's."""
     import json
     out = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -4,7 +4,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'scripts'))
-import param_table  # noqa: E402
+import param_table  # noqa: E402 - importable once sys.path names scripts/
 
 
 def test_parameter_tables_in_the_node_pages_match_the_nodes():

@@ -162,7 +162,8 @@ def test_fast_path_pause_and_exact_resume_and_fp32_served_actor(tmp_path):
 
 def _copies_current(stack):
     bf = torch.bfloat16
-    return all(torch.equal(stack.W16[l], stack.W[l].to(bf)) and torch.equal(stack.b16[l], stack.b[l].to(bf)) for l in stack.low)
+    return all(torch.equal(stack.W16[l], stack.W[l].to(bf)) and torch.equal(stack.b16[l], stack.b[l].to(bf))
+               for l in stack.low)
 
 
 def test_bf16_copies_follow_the_masters_through_steps_syncs_and_loads():

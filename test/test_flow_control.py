@@ -92,7 +92,7 @@ def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
         consumer.spin_for(1.0)
         procs.append(explorer(tmp_path, actor, sigma=0.8))
         status = bridge_status()
-        held = lambda: watcher.value(status, 'held_for_consumer', int) == 1  # noqa: E731
+        held = lambda: watcher.value(status, 'held_for_consumer', int) == 1
 
         def both():
             consumer.executor.spin_once(timeout_sec=0.01)
@@ -101,7 +101,8 @@ def test_a_consumer_that_stops_holds_the_bridge_until_it_exits(tmp_path, actor):
         consumer.spin_for(2.0)  # still alive and beating: the bridge keeps waiting, however long
         watcher.spin_for(1.5)
         # held at the window: at most 16 past what the consumer acknowledged (+1: the step in flight)
-        assert held() and watcher.value(status, 'index', int) <= got[-1] + 1 + 16 + 1, (got[-1], watcher.diag.get(status))
+        assert held() and watcher.value(status, 'index', int) <= got[-1] + 1 + 16 + 1, \
+            (got[-1], watcher.diag.get(status))
         consumer.close()  # it exits: the bridge stops waiting at once, long before ack_timeout (30 s)
         closed = True
         t0 = time.monotonic()

@@ -5,7 +5,7 @@ import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'results'))
-import wallclock  # noqa: E402
+import wallclock  # noqa: E402 - importable once sys.path names results/
 
 
 def _rows(*pairs):

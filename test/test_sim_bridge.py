@@ -116,7 +116,7 @@ def test_lockstep_reproduces_gymnasium_bit_for_bit(start):
         assert ep['seed'] == episode_seed(seed, ep['episode'])
         assert 0 < ep['wall_s'] < 60, ep   # the bridge's own timing of the episode (the demo's loop rate)
     # /clock: sim time, monotonic, dt per step inside an episode (+dt for each reset state)
-    clock_ns = lambda: [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.clocks]  # noqa: E731
+    clock_ns = lambda: [c.clock.sec * 10**9 + c.clock.nanosec for c in probe.clocks]
     probe.spin_until(lambda: {t['stamp_ns'] for t in trs} <= set(clock_ns()), 5, '/clock of every step')
     clocks = clock_ns()
     assert all(b > a for a, b in zip(clocks, clocks[1:]))
@@ -368,7 +368,8 @@ def test_realtime_period_zoh_and_command_timeout(start):
     switch = next(i for i in range(first, len(efforts)) if efforts[i] == 0.0)
     assert switch - first > 20 and all(abs(e - cmd) < 1e-12 for e in efforts[first:switch]), \
         ('the latest good command is held on every step, bad ones are refused',
-         [(s, m.effort[0]) for s, m in states], [(t['stamp_ns'], t['action'][0], t['episode']) for t in probe.transitions],
+         [(s, m.effort[0]) for s, m in states],
+         [(t['stamp_ns'], t['action'][0], t['episode']) for t in probe.transitions],
          probe.diag, proc.output()[-3000:])
     assert len(efforts) - switch > 10 and all(e == 0.0 for e in efforts[switch:]), \
         'zero effort after the command timeout, and it stays zero'

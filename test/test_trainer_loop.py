@@ -36,7 +36,8 @@ def test_bridge_explorer_trainer_loop_learns_inverted_pendulum(tmp_path):
         procs.append(t)
         latest = os.path.join(run, 'checkpoints', 'latest')
         assert wait_file(os.path.join(latest, 'manifest.json'), 90, t), 'trainer wrote no initial actor'
-        procs += [bridge(tmp_path, seed=0, wait_for_consumers=1), explorer(tmp_path, latest, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000)]
+        procs += [bridge(tmp_path, seed=0, wait_for_consumers=1),
+                  explorer(tmp_path, latest, seed=0, sigma=0.5, sigma_end=0.1, anneal=8000)]
         seen = {}
 
         def progress():
@@ -49,7 +50,8 @@ def test_bridge_explorer_trainer_loop_learns_inverted_pendulum(tmp_path):
         assert t.p.returncode == 0, t.text()[-3000:]
 
         # learning ran while ingesting, and the trainer reported it on /diagnostics
-        assert int(seen['updates']) > 0 and int(seen['replay_size']) > 1000 and seen['recent_return_mean'] != 'nan', seen
+        assert int(seen['updates']) > 0 and int(seen['replay_size']) > 1000, seen
+        assert seen['recent_return_mean'] != 'nan', seen
         assert 'critic_loss' in seen and seen['source']['missing'] == '0', seen
         # the trainer held the lockstep bridge while it was behind, so the update-to-data ratio held at 1
         assert int(seen['pauses']) > 0 and int(seen['replay_size']) <= UPDATES + 1000 + 500, seen
@@ -57,7 +59,7 @@ def test_bridge_explorer_trainer_loop_learns_inverted_pendulum(tmp_path):
         reloads = re.findall(r'hot reload: \S+ -> (actor-\d+|final)', procs[2].text())
         assert len(reloads) >= 3, (reloads, procs[2].text()[-3000:])
 
-        ckpt = lambda name: os.path.join(run, 'checkpoints', name)  # noqa: E731
+        ckpt = lambda name: os.path.join(run, 'checkpoints', name)
         before, after = evaluate(ckpt('actor-00000000')), evaluate(ckpt('final'))
         # The loop clearly improves the task: the final actor, evaluated deterministically, holds the pole many
         # times longer than the untrained one (which falls within ~7 steps, as random actions do). Whether an

@@ -66,7 +66,7 @@ def test_malformed_transitions_are_counted_logged_and_never_inserted(tmp_path):
         # malformed: labels, short data, no layout, bad flag, extra dim; non_finite: NaN obs, Inf reward
         want = {'malformed': 5 + 1, 'non_finite': 2, 'wrong_size': 1, 'action_out_of_range': 1, 'duplicate': 1}
         done = lambda: all(probe.value(st, 'rejected_' + k, int, -1) == v for k, v in want.items()) and \
-            probe.value(st, 'replay_size', int) == 20 + 10  # noqa: E731
+            probe.value(st, 'replay_size', int) == 20 + 10
         assert probe.spin_until(done, 30, [t]), probe.diag.get(st)
         assert probe.value(trainer_status('/bad'), 'received', int) == 10
         log = t.text()

@@ -20,7 +20,7 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
     t = trainer(tmp_path, run, **params)
     procs = [t]
     latest = os.path.join(run, 'checkpoints', 'latest')
-    tr = lambda key, src=None: probe.value(trainer_status(src), key, int, -1)  # noqa: E731
+    tr = lambda key, src=None: probe.value(trainer_status(src), key, int, -1)
     try:
         assert wait_file(os.path.join(latest, 'manifest.json'), 90, t)
         # each bridge starts once the trainer can receive from it (wait_for_consumers): its stream from index 0
@@ -38,7 +38,8 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         for ns in NS:
             published = probe.value(bridge_status(ns), 'index', int)  # the bridge's own transition count
             assert published and published > 500
-            assert probe.spin_until(lambda: tr('received', ns) == published, 5), '%s published %s %s' % (ns, published, probe.dump())
+            assert probe.spin_until(lambda: tr('received', ns) == published, 5), \
+                '%s published %s %s' % (ns, published, probe.dump())
             assert tr('published', ns) == published and tr('missing', ns) == 0 and tr('gaps', ns) == 0
         assert tr('replay_size') == sum(tr('received', ns) for ns in NS)
 
@@ -86,7 +87,8 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         old_published, old_received = tr('published', NS[1]), tr('received', NS[1])
         assert bridges[1].stop(signal.SIGTERM) == 0
         procs.remove(bridges[1])
-        procs += [bridge(tmp_path, ns=NS[1], seed=11, wait_for_consumers=1), explorer(tmp_path, latest, ns=NS[1], seed=11)]
+        procs += [bridge(tmp_path, ns=NS[1], seed=11, wait_for_consumers=1),
+                  explorer(tmp_path, latest, ns=NS[1], seed=11)]
         assert probe.spin_until(lambda: tr('restarts', NS[1]) == 1 and tr('received', NS[1]) > old_received + 200,
                                 60, procs), probe.dump()
         assert tr('rejected_duplicate') == 0 and tr('missing', NS[1]) == 0, probe.dump()
@@ -94,7 +96,8 @@ def test_two_bridges_one_trainer_then_kill9_and_resume(tmp_path):
         procs.pop()
         probe.spin_for(2.0)
         pub1 = probe.value(bridge_status(NS[1]), 'index', int)  # the new session's own count
-        assert probe.spin_until(lambda: tr('published', NS[1]) == old_published + pub1, 10), 'published %s %s' % (pub1, probe.dump())
+        assert probe.spin_until(lambda: tr('published', NS[1]) == old_published + pub1, 10), \
+            'published %s %s' % (pub1, probe.dump())
         assert tr('received', NS[1]) == tr('published', NS[1]) and tr('before_join', NS[1]) == 0
 
         # SIGTERM persists first and exits cleanly

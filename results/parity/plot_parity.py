@@ -11,8 +11,8 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))
 
-from policies.logger import read_csv  # noqa: E402
-from policies.plot import plot_runs  # noqa: E402
+from policies.logger import read_csv  # noqa: E402 - importable once sys.path names the checkout
+from policies.plot import plot_runs  # noqa: E402 - importable once sys.path names the checkout
 
 LABELS = {'bf16': 'fast bf16', 'fp32': 'fast fp32', 'off': 'plain fp32'}
 
