@@ -65,11 +65,15 @@ def run(args):
         dt = _control_period(env_id, kwargs)
         nominal = result['rows'][0]['mean']
         for n in busy:
+            load = os.getloadavg()[0]
             eps = realtime_episodes(args.checkpoint, env_id, kwargs, args.episodes, args.seed, n)
             factor = sum(e['length'] for e in eps) * dt / sum(e['wall_s'] for e in eps)
+            # the machine's own load decides these rows as much as the busy loops do: say what it was
+            note = 'realtime factor %.2f, load average %.1f before, %.1f after on %d cores' % (
+                factor, load, os.getloadavg()[0], os.cpu_count())
             result['rows'].append(robustness.row('realtime, %d busy cores' % n, [e['return'] for e in eps],
-                                                 nominal, 'realtime factor %.2f' % factor))
-            log(robustness.format_row(result['rows'][-1]) + '  (realtime factor %.2f)' % factor)
+                                                 nominal, note))
+            log(robustness.format_row(result['rows'][-1]) + '  (%s)' % note)
     title = '%s, actor %s, %d episodes per row' % (env_id, os.path.relpath(args.checkpoint), args.episodes)
     paths = robustness.write_outputs(result, args.out, args.name or env_id, title)
     with open(os.path.join(args.out, (args.name or env_id) + '.obs_std.json'), 'w') as f:
@@ -96,8 +100,9 @@ def _start(module, params, log_dir):
     return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores, timeout=None):
-    """The `episodes` summaries (dicts) of `episodes` realtime episodes of the actor served over topics."""
+def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores, timeout=None, bridge_params=None):
+    """The `episodes` summaries (dicts) of `episodes` realtime episodes of the actor served over topics
+    (`bridge_params`: more sim_bridge parameters, e.g. a slower control_period)."""
     import tempfile
     import rclpy
     from lifecycle_msgs.srv import GetState
@@ -150,7 +155,7 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
             if time.monotonic() > end:
                 raise TimeoutError('policy_node not active within 60 s (log in %s)' % log_dir)
             spin_for(0.2)
-        params = {'env': env_id, 'seed': seed, 'mode': 'realtime', 'start_paused': 'true'}
+        params = {'env': env_id, 'seed': seed, 'mode': 'realtime', 'start_paused': 'true', **(bridge_params or {})}
         if env_kwargs:  # YAML-quoted so the JSON object arrives as the string parameter it is
             params['env_kwargs'] = "'%s'" % json.dumps(env_kwargs).replace("'", "''")
         procs.append(_start('detctl_ros.sim_bridge_node', params, log_dir))
@@ -164,12 +169,15 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
         spin_until(lambda: len(got) >= episodes, timeout or 120 + 10 * 60 * episodes,
                    '%d episodes' % episodes)
     finally:
-        for pr in reversed(procs):   # the policy first: it publishes zero effort on SIGINT
-            if pr.poll() is None:
-                stop_process_group(pr, timeout=10)
+        for pr in procs:   # the policy first: it publishes zero effort on SIGINT
+            try:
+                if pr.poll() is None:
+                    stop_process_group(pr, timeout=10)
+            except ProcessLookupError:   # exited meanwhile
+                pass
         for pr in busy:
             pr.kill()
             pr.wait()
         node.destroy_node()
-        rclpy.shutdown()
+        rclpy.try_shutdown()   # a Ctrl-C has shut the context down already
     return got[:episodes]

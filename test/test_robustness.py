@@ -2,7 +2,6 @@
 and the realtime row over real topics (sim_bridge + policy_node processes)."""
 import os
 
-import numpy as np
 import pytest
 
 from detctl_ros.cli import main as detctl
@@ -63,12 +62,16 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, words):
 
 
 def test_realtime_row_over_topics_is_driven_by_the_policy_from_the_first_step():
-    """A realtime bridge started before the policy answers would count episodes that fell over under zero
-    effort (about 4 % of the return); started paused and resumed once matched, the actor keeps its return."""
+    """A realtime bridge started before the policy answers counts episodes that fall over under zero effort
+    (Hopper: 131 over 141 steps); started paused and resumed once matched, the policy drives it from its first
+    step. Paced at 50 ms per step instead of Hopper's 8 ms and cut at 200 steps, so that a loaded test
+    machine's late commands (a delay: see the delay rows) do not decide it; the full-rate rows are
+    `detctl robustness --realtime`'s."""
     from detctl_ros.robustness import realtime_episodes
-    want = evaluate(load_actor(HOPPER), make_env('Hopper-v5'), 1, seed=0)[0]
-    eps = realtime_episodes(HOPPER, 'Hopper-v5', {}, 1, 0, busy_cores=0, timeout=120)
+    want = evaluate(load_actor(HOPPER), make_env('Hopper-v5'), 1, seed=0, max_steps=200)[0]   # 581
+    eps = realtime_episodes(HOPPER, 'Hopper-v5', {}, 1, 0, busy_cores=0, timeout=120,
+                            bridge_params={'control_period': 0.05, 'max_episode_steps': 200})
     assert len(eps) == 1 and eps[0]['seed'] == 0 and eps[0]['episode'] == 0
-    assert eps[0]['return'] > 0.5 * want, (eps, want)
-    assert eps[0]['wall_s'] == pytest.approx(eps[0]['length'] * 0.008, rel=0.3)  # realtime: ~sim time
-    assert np.isfinite(eps[0]['return'])
+    assert eps[0]['length'] == 200 and eps[0]['truncated'], eps
+    assert eps[0]['return'] > 0.8 * want, (eps, want)
+    assert eps[0]['wall_s'] == pytest.approx(200 * 0.05, rel=0.3)  # paced by the wall clock
