@@ -9,6 +9,7 @@ changes) whenever no message came for `idle_s`, and at least every `busy_s` whil
 (sim_bridge_node.spin_lockstep runs the same loop on the bridge's command subscription.)
 """
 import contextlib
+import importlib.metadata
 import signal
 import time
 
@@ -17,6 +18,40 @@ from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 EXECUTORS = ('waitset', 'single', 'events', 'multi')
+# The wait-set loop uses rclpy internals that are not public API (the C extension's WaitSet, a
+# subscription's handle.take_message, the context handle): it runs only on rclpy major versions it was
+# written and tested against, and where those pieces are there; elsewhere the nodes spin the executor.
+WAITSET_RCLPY_MAJORS = (7,)   # ROS 2 Jazzy
+
+
+def _rclpy_version():
+    """rclpy's version as a tuple of ints, or None where no distribution metadata says it (a source build)."""
+    for dist in ('ros-jazzy-rclpy', 'rclpy'):
+        try:
+            return tuple(int(p) for p in importlib.metadata.version(dist).split('.')[:3] if p.isdigit())
+        except (importlib.metadata.PackageNotFoundError, ValueError):
+            continue
+    return None
+
+
+def waitset_support(version=None):
+    """(True, '') where the wait-set loop can run, else (False, why). `version` overrides rclpy's (tests)."""
+    version = _rclpy_version() if version is None else version
+    if version is not None and version[:1] and version[0] not in WAITSET_RCLPY_MAJORS:
+        return False, 'rclpy %s is not a version the wait-set loop was tested with (major %s)' % (
+            '.'.join(map(str, version)), ', '.join(map(str, WAITSET_RCLPY_MAJORS)))
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.subscription import Subscription
+    except ImportError as e:
+        return False, 'rclpy internals not importable: %s' % e
+    missing = [name for owner, names in ((_rclpy, ('WaitSet',)), (Subscription, ('handle',)))
+               for name in names if not hasattr(owner, name)]
+    missing += ['WaitSet.' + name for name in ('clear_entities', 'add_subscription', 'wait', 'get_ready_entities')
+                if hasattr(_rclpy, 'WaitSet') and not hasattr(_rclpy.WaitSet, name)]
+    if missing:
+        return False, 'rclpy lacks %s' % ', '.join(missing)
+    return True, ''
 
 
 def init_with_stop_flag(args=None):
@@ -56,9 +91,15 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
     hot: [(subscription, callback)] or [(subscription, callback, True)] served directly by the 'waitset'
     loop; with True the callback gets (msg, message_info) instead of msg. The subscriptions may belong to
     several nodes of one context (sim_policy composes the bridge and the policy this way). Ignored by the
-    other kinds, whose executor serves every entity itself.
+    other kinds, whose executor serves every entity itself, and where waitset_support() says no (the
+    subscriptions' own callbacks then get the messages from the executor).
     """
     ctx = node.context
+    if kind == 'waitset':
+        supported, why = waitset_support()
+        if not supported:
+            node.get_logger().warning('executor waitset: %s; spinning the executor instead' % why)
+            kind = 'single'
     if kind != 'waitset':
         while ctx.ok() and not stop:
             executor.spin_once(timeout_sec=0.1)
