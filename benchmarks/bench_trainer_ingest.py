@@ -1,6 +1,6 @@
 """trainer_node ingest: transitions/s taken in with no loss, and updates/s while ingesting.
 
-Loop mode (what the issue asks): N lockstep sim_bridge + policy_node (explore) pairs in namespaces /b0..,
+Loop mode: N lockstep sim_bridge + policy_node (explore) pairs in namespaces /b0..,
 one trainer_node learning TD3 from all of them at utd 1 with no pacing (the bridges run as fast as the
 machine lets them). Over a measurement window it reads the trainer's and the bridges' /diagnostics; after
 it, the explorers are stopped and the trainer's per-source `received` is compared with each bridge's own

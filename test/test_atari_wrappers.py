@@ -75,7 +75,7 @@ def test_ram_env_vector_uint8():
     assert env.unwrapped.ale.getEpisodeFrameNumber() - f0 == prep['frame_skip']
 
 
-def test_ale_v5_ram_id_from_the_issue():
+def test_ale_v5_ram_env_id_builds():
     prep = atari.default_preprocessing('ALE/VideoPinball-v5', {'obs_type': 'ram'})
     env = atari.make_env('ALE/VideoPinball-v5', prep, training=False, seed=0)
     assert env.reset(seed=0)[0].shape == (128,)
