@@ -9,6 +9,7 @@ wall time from each episode's first command.
 """
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -59,7 +60,22 @@ def run(args):
     log = lambda line: print(line, flush=True)  # noqa: E731
     result = robustness.evaluate_matrix(policy, lambda: make_env(env_id, kwargs), args.episodes, args.seed,
                                         log=log)
+    status = 0
     if args.realtime:
+        status = _add_realtime_rows(result, args, env_id, kwargs, busy, log)
+    title = '%s, actor %s, %d episodes per row' % (env_id, os.path.relpath(args.checkpoint), args.episodes)
+    paths = robustness.write_outputs(result, args.out, args.name or env_id, title)
+    with open(os.path.join(args.out, (args.name or env_id) + '.obs_std.json'), 'w') as f:
+        json.dump({'checkpoint': args.checkpoint, 'env_id': env_id, 'seed': args.seed,
+                   'obs_std': result['obs_std']}, f)
+    print('wrote ' + ', '.join(paths))
+    return status
+
+
+def _add_realtime_rows(result, args, env_id, kwargs, busy, log):
+    """Append one realtime row per busy-core count; 1 (after a one-line error) if a run failed, else 0."""
+    from policies import robustness
+    try:
         from detctl_ros.ros_env import isolate_dds
         isolate_dds()
         dt = _control_period(env_id, kwargs)
@@ -74,12 +90,13 @@ def run(args):
             result['rows'].append(robustness.row('realtime, %d busy cores' % n, [e['return'] for e in eps],
                                                  nominal, note))
             log(robustness.format_row(result['rows'][-1]) + '  (%s)' % note)
-    title = '%s, actor %s, %d episodes per row' % (env_id, os.path.relpath(args.checkpoint), args.episodes)
-    paths = robustness.write_outputs(result, args.out, args.name or env_id, title)
-    with open(os.path.join(args.out, (args.name or env_id) + '.obs_std.json'), 'w') as f:
-        json.dump({'checkpoint': args.checkpoint, 'env_id': env_id, 'seed': args.seed,
-                   'obs_std': result['obs_std']}, f)
-    print('wrote ' + ', '.join(paths))
+    except ImportError as e:
+        print('detctl robustness: error: --realtime needs rclpy and the ROS message packages: %s' % e,
+              file=sys.stderr)
+        return 1
+    except (RuntimeError, TimeoutError) as e:   # the offline rows are still written
+        print('detctl robustness: error: %s' % e, file=sys.stderr)
+        return 1
     return 0
 
 
@@ -96,8 +113,8 @@ def _start(module, params, log_dir):
     cmd = [sys.executable, '-m', module, '--ros-args', '-r', '__ns:=' + NAMESPACE, '--log-level', 'warn']
     for k, v in params.items():
         cmd += ['-p', '%s:=%s' % (k, v)]
-    log = open(os.path.join(log_dir, module.rsplit('.', 1)[-1] + '.log'), 'w')
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    with open(os.path.join(log_dir, module.rsplit('.', 1)[-1] + '.log'), 'w') as log:   # the child keeps it
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
 def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores, timeout=None, bridge_params=None):
@@ -111,9 +128,8 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
     from std_srvs.srv import Trigger
     from detctl_ros.ros_env import stop_process_group
     log_dir = tempfile.mkdtemp(prefix='detctl-robustness-')
-    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
-            for _ in range(busy_cores)]
-    procs = []
+    keep_logs = True   # until the run succeeded: the errors name the folder
+    busy, procs = [], []
     rclpy.init()
     node = rclpy.create_node('detctl_robustness')
     got = []
@@ -146,6 +162,8 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
         raise TimeoutError('no answer from %s' % client.srv_name)
 
     try:
+        busy += [subprocess.Popen([sys.executable, '-c', 'while True: pass'], start_new_session=True)
+                 for _ in range(busy_cores)]
         policy = _start('detctl_ros.policy_node', {'checkpoint': checkpoint}, log_dir)
         procs.append(policy)
         get_state = node.create_client(GetState, NAMESPACE + '/policy_node/get_state')
@@ -168,6 +186,7 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
             raise RuntimeError('sim_bridge refused to resume (log in %s)' % log_dir)
         spin_until(lambda: len(got) >= episodes, timeout or 120 + 10 * 60 * episodes,
                    '%d episodes' % episodes)
+        keep_logs = False
     finally:
         for pr in procs:   # the policy first: it publishes zero effort on SIGINT
             try:
@@ -180,4 +199,6 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
             pr.wait()
         node.destroy_node()
         rclpy.try_shutdown()   # a Ctrl-C has shut the context down already
+        if not keep_logs:
+            shutil.rmtree(log_dir, ignore_errors=True)
     return got[:episodes]
