@@ -34,6 +34,7 @@ def add_parser(sub):
 
 
 def run(args):
+    import gymnasium as gym
     import torch
     from policies.actor import load_actor
     from policies.checkpoint import load_manifest
@@ -52,8 +53,19 @@ def run(args):
         return 2
     torch.set_num_threads(1)  # as `detctl eval` and policy_node: the same bytes in every row
     manifest = load_manifest(args.checkpoint)
-    policy = load_actor(args.checkpoint)
     env_id, kwargs = manifest['env_id'], manifest.get('env_kwargs') or {}
+    try:
+        probe = make_env(env_id, kwargs)
+    except gym.error.Error as e:
+        print('detctl robustness: error: cannot make %s: %s' % (env_id, e), file=sys.stderr)
+        return 2
+    continuous, dt = isinstance(probe.action_space, gym.spaces.Box), getattr(probe.unwrapped, 'dt', None)
+    probe.close()
+    if not continuous:   # delays and effort are for continuous actions; the DQN family has `detctl eval`
+        print('detctl robustness: error: %s acts on %s with discrete actions; the matrix is for continuous-action '
+              'actors' % (manifest.get('algo'), env_id), file=sys.stderr)
+        return 2
+    policy = load_actor(args.checkpoint)
     print('%s (%s) on %s, %d episodes per row, seeds %d..%d' % (
         args.checkpoint, manifest.get('algo'), env_id, args.episodes, args.seed, args.seed + args.episodes - 1))
     print(robustness.HEADER, flush=True)
@@ -62,7 +74,7 @@ def run(args):
                                         log=log)
     status = 0
     if args.realtime:
-        status = _add_realtime_rows(result, args, env_id, kwargs, busy, log)
+        status = _add_realtime_rows(result, args, env_id, kwargs, dt, busy, log)
     title = '%s, actor %s, %d episodes per row' % (env_id, os.path.relpath(args.checkpoint), args.episodes)
     paths = robustness.write_outputs(result, args.out, args.name or env_id, title)
     with open(os.path.join(args.out, (args.name or env_id) + '.obs_std.json'), 'w') as f:
@@ -72,13 +84,12 @@ def run(args):
     return status
 
 
-def _add_realtime_rows(result, args, env_id, kwargs, busy, log):
+def _add_realtime_rows(result, args, env_id, kwargs, dt, busy, log):
     """Append one realtime row per busy-core count; 1 (after a one-line error) if a run failed, else 0."""
     from policies import robustness
     try:
         from detctl_ros.ros_env import isolate_dds
         isolate_dds()
-        dt = _control_period(env_id, kwargs)
         nominal = result['rows'][0]['mean']
         for n in busy:
             load = os.getloadavg()[0]
@@ -98,15 +109,6 @@ def _add_realtime_rows(result, args, env_id, kwargs, busy, log):
         print('detctl robustness: error: %s' % e, file=sys.stderr)
         return 1
     return 0
-
-
-def _control_period(env_id, kwargs):
-    from policies.envs import make_env
-    env = make_env(env_id, kwargs)
-    try:
-        return float(env.unwrapped.dt)
-    finally:
-        env.close()
 
 
 def _start(module, params, log_dir):

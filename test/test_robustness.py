@@ -75,3 +75,17 @@ def test_realtime_row_over_topics_is_driven_by_the_policy_from_the_first_step():
     assert eps[0]['length'] == 200 and eps[0]['truncated'], eps
     assert eps[0]['return'] > 0.8 * want, (eps, want)
     assert eps[0]['wall_s'] == pytest.approx(200 * 0.05, rel=0.3)  # paced by the wall clock
+
+
+def test_cli_refuses_a_discrete_action_checkpoint(tmp_path, capsys):
+    from policies import dqn
+    from policies.config import load_config
+    cfg = load_config('dqn', 'CartPole-v1', None, ['total_steps=300', 'learning_starts=100', 'eval_every=1000000',
+                                                   'hidden=[16,16]', 'save_replay=false'])
+    cfg.update(run_dir=str(tmp_path / 'run'), resume=None, command='pytest', progress=False)
+    final = dqn.train(cfg)
+    capsys.readouterr()
+    assert detctl(['robustness', final, '--out', str(tmp_path / 'out')]) == 2
+    err = capsys.readouterr().err.strip()
+    assert 'discrete actions' in err and '\n' not in err
+    assert not (tmp_path / 'out').exists()
