@@ -17,7 +17,9 @@ gets nothing at all, so discovery cannot leave the namespaces. In them DDS is to
 - ROS_DOMAIN_ID: the one the test run reserved (detctl_ros/ros_env.py), also in the namespaces' names,
   so concurrent runs neither cross-talk nor collide.
 `static_peers=True` replaces multicast discovery with ROS_STATIC_PEERS (every host's address) and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the setting for networks without multicast.
+ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the setting for networks without multicast: the hosts then get no
+multicast route at all, so whatever is discovered was discovered through the peers list. (With
+ROS_AUTOMATIC_DISCOVERY_RANGE=OFF the static peers are not contacted either: nothing is discovered.)
 
 Teardown (close) runs from the fixture's finalizer and from atexit: SIGKILL of every process it started
 (and any other left in its namespaces), then `ip netns delete`; every `ip` call has a timeout.
@@ -107,7 +109,8 @@ class Hosts:
             ip('-n', self.switch, 'link', 'set', self.port(h), 'up')
             ip('-n', ns, 'addr', 'add', self.addr[h] + '/24', 'dev', 'eth0')
             ip('-n', ns, 'link', 'set', 'eth0', 'up')
-            ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', 'eth0')  # SPDP discovery is multicast
+            if not self.static_peers:  # SPDP discovery is multicast; with static peers it is unicast only
+                ip('-n', ns, 'route', 'add', '224.0.0.0/4', 'dev', 'eth0')
 
     def port(self, host):
         return 'port-' + host

@@ -179,17 +179,19 @@ def fleet(hosts, tmp_path_factory):
     return f
 
 
-def test_hosts_are_isolated_and_a_pulled_cable_stops_dds(tmp_path):
+@pytest.mark.parametrize('static_peers', [False, True], ids=['multicast', 'static_peers'])
+def test_hosts_are_isolated_and_a_pulled_cable_stops_dds(tmp_path, static_peers):
     """The harness itself: addresses only on the hosts' links, no way out, teardown complete; a pub/sub pair
-    on two hosts really talks over the link (its cable pulled: nothing arrives; plugged: it goes on)."""
+    on two hosts really talks over the link (its cable pulled: nothing arrives; plugged: it goes on), found by
+    multicast discovery or, with no multicast route at all, through ROS_STATIC_PEERS."""
     reason = netns.unavailable_reason()
     if reason:
         pytest.skip(reason)
-    h = netns.Hosts(('x', 'y'), label='t')
+    h = netns.Hosts(('x', 'y'), label='t', static_peers=static_peers)
     try:
         for host in ('x', 'y'):
             routes = h.routes(host)
-            assert 'default' not in routes and '224.0.0.0/4 dev eth0' in routes, routes
+            assert 'default' not in routes and ('224.0.0.0/4 dev eth0' in routes) != static_peers, routes
             addrs = h.run(host, ['ip', '-o', '-4', 'addr']).stdout
             assert sorted(re.findall(r'inet (\S+)', addrs)) == sorted(['127.0.0.1/8', h.addr[host] + '/24']), addrs
         assert h.port('x') not in subprocess.run(['ip', 'link'], capture_output=True, text=True).stdout
