@@ -64,21 +64,9 @@ class Placement:
             self.hosts.close()
 
 
-def until(pred, timeout, procs=()):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        dead = [p.name for p in procs if not p.alive()]
-        if dead:
-            raise RuntimeError('%s exited' % dead)
-        time.sleep(0.2)
-    return pred()
-
-
 def run_case(mode, n, seconds, workdir):
     from fleet_probe import Watched
-    from node_process import NodeProcess
+    from node_process import NodeProcess, wait_until as until
     from trainer_harness import bridge, explorer, trainer, trainer_status, bridge_status
     case_dir = os.path.join(workdir, '%s-%d' % (mode, n))
     os.makedirs(case_dir)
@@ -123,25 +111,26 @@ def run_case(mode, n, seconds, workdir):
         place.close()
 
 
-def markdown(results, args):
+def markdown(results, command, when):
     rows = {(r['mode'], r['bridges']): r for r in results}
+    seconds = max(r['seconds'] for r in results)
     lines = ['# Fleet throughput: transitions/s into one trainer', '',
              'Measured %s on %s (%d CPUs, shared with other jobs), `%s`. InvertedPendulum-v5, TD3 64-64 batch 128 at '
              'utd 1, lockstep bridges flow-controlled by the trainer; %g s windows after warm-up. netns: trainer on '
              'host c, bridges alternately on hosts a and b (network namespaces on a virtual bridge, UDPv4); '
              'loopback: the same processes in one namespace.' % (
-                 time.strftime('%Y-%m-%d'), platform.processor() or platform.machine(), os.cpu_count(),
-                 ' '.join(['benchmarks/bench_fleet.py'] + sys.argv[1:]), args.seconds), '',
-             '| bridges | netns transitions/s | netns updates/s | netns trainer CPU % | netns lost | loopback '
-             'transitions/s | loopback updates/s | loopback trainer CPU % | loopback lost |',
-             '|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
-    for n in args.bridges:
+                 when, platform.processor() or platform.machine(), os.cpu_count(), command, seconds), '',
+             '| bridges | netns transitions/s | updates/s | trainer CPU % | lost | load | loopback '
+             'transitions/s | updates/s | trainer CPU % | lost | load |',
+             '|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    for n in sorted({r['bridges'] for r in results}):
         cells = [str(n)]
         for mode in ('netns', 'loopback'):
             r = rows.get((mode, n))
             cells += ([str(r['transitions_per_s']), str(r['updates_per_s']), str(r['trainer_cpu_percent']),
-                       str(r['lost'])] if r else ['-'] * 4)
+                       str(r['lost']), str(r['load_avg_1min'])] if r else ['-'] * 5)
         lines.append('| ' + ' | '.join(cells) + ' |')
+    lines += ['', '(load: the 1-minute load average at the end of the case; other jobs share the machine.)']
     return '\n'.join(lines) + '\n'
 
 
@@ -152,7 +141,15 @@ def main():
     ap.add_argument('--seconds', type=float, default=20.0, help='measurement window per case')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--markdown', help='write the table here (the explanation is added by hand)')
+    ap.add_argument('--from-json', help='only write --markdown from the results of an earlier --json run')
     args = ap.parse_args()
+    if args.from_json:
+        with open(args.from_json) as f:
+            done = json.load(f)
+        with open(args.markdown, 'w') as out:
+            out.write(markdown(done['results'], done.get('command', '?'), done.get('date', '?')))
+        return
+    command = ' '.join(['benchmarks/bench_fleet.py'] + sys.argv[1:])
     isolate_dds()  # loopback cases: LOCALHOST and our own domain; the namespaces get that domain too
     workdir = tempfile.mkdtemp(prefix='bench_fleet_')
     results = []
@@ -166,10 +163,11 @@ def main():
         shutil.rmtree(workdir, ignore_errors=True)
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'domain': os.environ['ROS_DOMAIN_ID'], 'cpus': os.cpu_count(), 'results': results}, f, indent=2)
+            json.dump({'domain': os.environ['ROS_DOMAIN_ID'], 'cpus': os.cpu_count(), 'command': command,
+                       'date': time.strftime('%Y-%m-%d'), 'results': results}, f, indent=2)
     if args.markdown:
         with open(args.markdown, 'w') as f:
-            f.write(markdown(results, args))
+            f.write(markdown(results, command, time.strftime('%Y-%m-%d')))
 
 
 if __name__ == '__main__':

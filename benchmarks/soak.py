@@ -20,8 +20,6 @@ import argparse
 import json
 import os
 import platform
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -32,9 +30,9 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from detctl_ros.ros_env import isolate_dds  # noqa: E402
+from bench_trainer_ingest import start as start_exe, stop  # noqa: E402
 from sim_bridge.bridge import REJECT_REASONS as REFUSALS  # noqa: E402
 
-BIN = os.path.dirname(sys.executable)
 ENV_ID = 'InvertedPendulum-v5'
 
 
@@ -47,10 +45,7 @@ def rss_mb(pid):
 
 
 def start(exe, params, log):
-    cmd = [os.path.join(BIN, exe), '--ros-args']
-    for k, v in params.items():
-        cmd += ['-p', '%s:=%s' % (k, v)]
-    return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ))
+    return start_exe([exe, '--ros-args'] + [x for k, v in params.items() for x in ('-p', '%s:=%s' % (k, v))], log)
 
 
 def slope_per_1e5(steps, values):
@@ -154,12 +149,7 @@ def soak(args, workdir):
         counters['held'] = 1 if obs.get(b_name, 'paused', default=0) else 0
     finally:
         for p in (policy, bridge):
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-                try:
-                    p.wait(20)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop(p)
         obs.close()
         log.close()
     return ckpt, samples, counters, time.monotonic() - t_start
@@ -179,12 +169,13 @@ def summarise(samples, counters, args):
             else float('nan')
     refused = sum(counters[k] for k in REFUSALS)
     applied = counters['steps'] + counters['terminal_answers'] + counters['discarded_answers']
+    growth = lambda key: round(slope_per_1e5([s['steps'] for s in tail], [s[key] for s in tail]), 3)  # noqa: E731
     out = {
         'steps': total, 'episodes': samples[-1]['episodes'], 'wall_s': samples[-1]['t'],
         'rss_bridge_mb_first_last': [round(tail[0]['rss_bridge_mb'], 1), round(samples[-1]['rss_bridge_mb'], 1)],
         'rss_policy_mb_first_last': [round(tail[0]['rss_policy_mb'], 1), round(samples[-1]['rss_policy_mb'], 1)],
-        'rss_bridge_growth_mb_per_1e5': round(slope_per_1e5([s['steps'] for s in tail], [s['rss_bridge_mb'] for s in tail]), 3),
-        'rss_policy_growth_mb_per_1e5': round(slope_per_1e5([s['steps'] for s in tail], [s['rss_policy_mb'] for s in tail]), 3),
+        'rss_bridge_growth_mb_per_1e5': growth('rss_bridge_mb'),
+        'rss_policy_growth_mb_per_1e5': growth('rss_policy_mb'),
         'latency_p99_us_first_last': [round(float(np.median([s['latency_p99_us'] for s in part])), 1)
                                       for part in (first, last)],
         'latency_p50_us_first_last': [round(float(np.median([s['latency_p50_us'] for s in part])), 1)
@@ -213,13 +204,15 @@ def markdown(s, args, wall):
         '| RSS growth per 10^5 steps (MB, least squares after the first 10 %%) | %.3f | %.3f | < 1 |' % (
             s['rss_bridge_growth_mb_per_1e5'], s['rss_policy_growth_mb_per_1e5']), '',
         '| measure | first 10 % | last 10 % |', '|---|---:|---:|',
-        '| policy_node latency p99 (state in -> command out, us) | %.1f | %.1f |' % tuple(s['latency_p99_us_first_last']),
+        '| policy_node latency p99 (state in -> command out, us) | %.1f | %.1f |' % tuple(
+            s['latency_p99_us_first_last']),
         '| policy_node latency p50 (us) | %.1f | %.1f |' % tuple(s['latency_p50_us_first_last']),
         '| loop rate (steps/s) | %.1f | %.1f |' % tuple(s['steps_per_s_first_last']), '',
         'Counters after pausing the bridge: policy_node sent %d commands, the bridge received %d (%s); the bridge '
         'applied %d as steps, %d as answers to terminal states and %d to reset states, refused %d (%s), took %d stop '
         'commands and holds %d for the pause: %s.' % (
-            c['policy_commands'], c['commands_received'], 'equal' if s['commands_sent_equals_received'] else 'NOT equal',
+            c['policy_commands'], c['commands_received'],
+            'equal' if s['commands_sent_equals_received'] else 'NOT equal',
             c['steps'], c['terminal_answers'], c['discarded_answers'], sum(c[k] for k in REFUSALS),
             ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none', c['stop_commands'], c['held'],
             'consistent' if s['received_equals_applied_refused_held'] else 'NOT consistent'),

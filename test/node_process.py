@@ -20,6 +20,20 @@ def ros_params(params):
     return out
 
 
+def wait_until(pred, timeout, procs=(), idle=lambda: time.sleep(0.2)):
+    """True once pred() is; False after `timeout` s. Fails at once, with its log, if one of `procs` exited.
+    `idle` runs between two looks (a sleep, or an executor turn of the caller's node)."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        for p in procs:
+            if not p.alive():
+                raise AssertionError('%s exited (%s):\n%s' % (p.name, p.p.returncode, p.text()[-3000:]))
+        idle()
+    return pred()
+
+
 class NodeProcess:
     def __init__(self, cmd, log_dir='/tmp', name='node', prefix=()):
         """prefix: arguments run before `cmd` (test/netns.py's `ip netns exec <host> env ...`)."""

@@ -26,7 +26,7 @@ import pytest
 
 import netns
 from fleet_probe import Watched
-from node_process import BIN
+from node_process import wait_until as until
 from trainer_harness import SMALL, Proc, bridge, bridge_status, explorer, trainer, trainer_status
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -42,18 +42,6 @@ ACK_TIMEOUT = 60.0                    # how long the bridges wait for a trainer 
 WINDOW = 100
 SETS = [s for s in SMALL if not s.startswith('learning_starts')] + ['learning_starts=300']
 FIGURES = {}
-
-
-def until(pred, timeout, procs=(), period=0.2):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        for p in procs:
-            if not p.alive():
-                raise AssertionError('%s exited (%s):\n%s' % (p.name, p.p.returncode, p.text()[-3000:]))
-        time.sleep(period)
-    return pred()
 
 
 def row_keys(obs, act, rew, next_obs):

@@ -10,7 +10,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
-from node_process import BIN, NodeProcess, ros_params
+from node_process import BIN, NodeProcess, ros_params, wait_until
 
 ENV_ID = 'InvertedPendulum-v5'
 # The reference setting that solves InvertedPendulum offline in ~7.5k steps (hidden 64-64, lr 1e-3, batch 128).
@@ -87,15 +87,7 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.02)
 
     def spin_until(self, pred, timeout, procs=()):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if pred():
-                return True
-            for p in procs:
-                if not p.alive():
-                    raise AssertionError('%s exited (%s):\n%s' % (p.name, p.p.returncode, p.text()[-3000:]))
-            self.executor.spin_once(timeout_sec=0.05)
-        return pred()
+        return wait_until(pred, timeout, procs, idle=lambda: self.executor.spin_once(timeout_sec=0.05))
 
     def value(self, status, key, cast=float, default=None):
         d = self.diag.get(status)
