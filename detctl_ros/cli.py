@@ -192,6 +192,7 @@ COMMANDS = {
     'compare': 'policies.compare',
     'record': 'detctl_ros.record',
     'ship': 'policies.ship',
+    'config': 'policies.config',
 }
 
 

@@ -97,11 +97,12 @@ def config_paths(algo, env_id, config=None):
     return paths
 
 
-def option(default, doc):
-    """A typed config field: its default and one line saying what it does (shown by `detctl config`)."""
+def option(default, doc, choices=None):
+    """A typed config field: its default, one line saying what it does, and for a string its allowed values."""
+    meta = {'doc': doc, 'choices': tuple(choices) if choices else None}
     if isinstance(default, (list, dict)):
-        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata={'doc': doc})
-    return dataclasses.field(default=default, metadata={'doc': doc})
+        return dataclasses.field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
 
 
 def config_schema(algo):
@@ -133,6 +134,8 @@ def _check_type(name, value, kind):
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return float(value)
     elif kind is str:
+        if isinstance(value, bool):   # YAML 1.1 reads a bare off / on as a boolean; the user wrote the word
+            value = 'on' if value else 'off'
         if isinstance(value, str):
             return value
     elif (origin or kind) in (list, tuple):
@@ -154,7 +157,12 @@ def check_config(schema, cfg):
         raise ConfigError('unknown config key%s %s (known: %s)' % (
             's' if len(unknown) > 1 else '', ', '.join(unknown), ', '.join(sorted(fields))))
     hints = typing.get_type_hints(schema)
-    return schema(**{k: _check_type(k, v, hints[k]) for k, v in cfg.items()})
+    values = {k: _check_type(k, v, hints[k]) for k, v in cfg.items()}
+    for k, v in values.items():
+        choices = fields[k].metadata.get('choices')
+        if choices and v not in choices:
+            raise ConfigError('config key %s must be one of %s, got %r' % (k, ' | '.join(choices), v))
+    return schema(**values)
 
 
 def load_config(algo, env_id, config=None, sets=()):
@@ -171,3 +179,40 @@ def load_config(algo, env_id, config=None, sets=()):
     if schema:
         cfg = dataclasses.asdict(check_config(schema, cfg))
     return cfg
+
+
+def describe(algo, env_id, config=None, sets=()):
+    """Rows (key, value, type, doc) of the resolved config; type and doc where the algorithm's config is typed."""
+    cfg = load_config(algo, env_id, config, sets)
+    schema = config_schema(algo)
+    fields = {f.name: f for f in dataclasses.fields(schema)} if schema else {}
+    hints = typing.get_type_hints(schema) if schema else {}
+    rows = []
+    for key in sorted(cfg):
+        f = fields.get(key)
+        kind = hints.get(key)
+        name = getattr(kind, '__name__', None) or str(kind).replace('typing.', '') if kind else ''
+        doc = f.metadata.get('doc', '') if f else ''
+        if f and f.metadata.get('choices'):
+            doc += ' (%s)' % ' | '.join(f.metadata['choices'])
+        rows.append((key, cfg[key], name, doc))
+    return rows
+
+
+def add_parser(sub):
+    p = sub.add_parser('config', help="an algorithm's resolved config: every key with its value, type and doc")
+    p.add_argument('algo', help=', '.join(sorted(ALGOS)))
+    p.add_argument('--env', required=True, help='Gymnasium env id (its <env>.yaml applies)')
+    p.add_argument('--config', help='YAML file or packaged profile, as for detctl train')
+    p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE')
+    return p
+
+
+def run(args):
+    rows = describe(args.algo, args.env, args.config, args.set)
+    width = max(len(r[0]) for r in rows)
+    for key, value, kind, doc in rows:
+        text = yaml.safe_dump(value, default_flow_style=True, width=1000).strip()
+        text = text[:-4].strip() if text.endswith('...') else text
+        print('%-*s  %-24s %-8s %s' % (width, key, text, kind, doc))
+    return 0

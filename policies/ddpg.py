@@ -10,10 +10,12 @@ Flags (see policies/configs/{ddpg,td3}/default.yaml):
   train_every / gradient_steps  the seed's "skip frame": train every k env steps, g updates each time.
 """
 import copy
+import dataclasses
 import json
 import os
 import sys
 import time
+from typing import Optional
 
 import numpy as np
 import torch
@@ -24,11 +26,70 @@ from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
+from policies.config import option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
 from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import Actor, Critic, actor_spec, critic_spec
+from policies.randomization import KEYS as RANDOMIZE_KEYS
+
+
+FAST_PATHS = ('auto', 'off', 'bf16', 'fp32')
+
+
+@dataclasses.dataclass
+class DDPGConfig:
+    """DDPG / TD3 settings. The defaults are TD3's (Fujimoto et al. 2018); configs/ddpg/default.yaml sets the
+    seed report's DDPG (single critic, hard sync, no smoothing, no delay) over them."""
+    algo: str = option('td3', 'algorithm name (set by the CLI)')
+    env_id: str = option('', 'Gymnasium environment id (set by the CLI)')
+    env_kwargs: dict = option({}, 'keyword arguments for gymnasium.make')
+    randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
+                             '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
+    seed: int = option(0, 'seed of torch, numpy, the env and the replay draws')
+    total_steps: int = option(1_000_000, 'env steps to train for')
+    learning_starts: int = option(25_000, 'uniform random actions before learning')
+    buffer_size: int = option(1_000_000, 'replay capacity in transitions')
+    batch_size: int = option(256, 'transitions per update')
+    gamma: float = option(0.99, 'discount')
+    hidden: list = option([400, 300], 'hidden layer widths of actor and critics')
+    actor_lr: float = option(3e-4, 'Adam learning rate of the actor')
+    critic_lr: float = option(3e-4, 'Adam learning rate of the critics')
+    critic_weight_decay: float = option(0.0, 'L2 on critic weights (Adam weight_decay)')
+    noise_start: float = option(0.1, 'Gaussian exploration sigma at the start, in half action ranges')
+    noise_end: float = option(0.1, 'exploration sigma after the anneal')
+    noise_anneal_steps: int = option(0, 'env steps of the linear anneal (0: noise_end throughout)')
+    target_sync: str = option('soft', 'soft: Polyak averaging with tau; hard: copy every hard_sync_every',
+                              choices=('soft', 'hard'))
+    tau: float = option(0.005, 'Polyak rate of soft target updates')
+    hard_sync_every: int = option(50, 'C: critic updates between hard target copies')
+    twin_critics: bool = option(True, 'clipped double-Q: the target takes the min of two critics')
+    target_smoothing: bool = option(True, 'clipped Gaussian noise on the target action')
+    smoothing_noise: float = option(0.2, 'target smoothing sigma, in half action ranges')
+    smoothing_clip: float = option(0.5, 'bound on the smoothing noise, in half action ranges')
+    policy_delay: int = option(2, 'critic updates per actor (and soft target) update')
+    train_every: int = option(1, "the seed's skip frame: train every k env steps")
+    gradient_steps: int = option(1, 'updates each time it trains')
+    eval_every: int = option(5000, 'env steps between evaluations')
+    eval_episodes: int = option(10, 'deterministic episodes per evaluation')
+    checkpoint_every: int = option(50_000, 'env steps between resumable checkpoints (taken at episode ends)')
+    save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
+    keep_best: bool = option(True, 'run_dir/best: actor-only checkpoint of the best evaluation')
+    log_every: int = option(1000, 'updates between logged losses')
+    threads: int = option(1, 'torch threads for the updates')
+    fast_path: str = option('auto', 'update implementation (policies/fast_update.py): auto = bf16 on AMX CPUs for '
+                                    '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
+                            choices=FAST_PATHS)
+    pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
+    tensorboard: bool = option(True, 'write TensorBoard event files beside the CSV logs')
+    progress: bool = option(True, 'progress bar on stderr')
+    run_dir: str = option('', 'output directory (set by the CLI)')
+    resume: Optional[str] = option(None, 'checkpoint to resume from (set by the CLI)')
+    command: str = option('', 'the command line that started the run (set by the CLI)')
+
+
+CONFIG = DDPGConfig
 
 
 # ---- the trick definitions, as pure functions (unit-tested against their formulas) ----
@@ -54,9 +115,6 @@ def soft_update(target, source, tau):
 def hard_update(target, source):
     for t, s in zip(target.parameters(), source.parameters()):
         t.copy_(s)
-
-
-FAST_PATHS = ('auto', 'off', 'bf16', 'fp32')
 
 
 def resolve_fast_path(mode, hidden):
@@ -101,7 +159,7 @@ class DDPG:
         critic_params = list(self.critic1.parameters())
         if self.critic2 is not None:
             critic_params += list(self.critic2.parameters())
-        self.fast_path = resolve_fast_path(cfg.get('fast_path', 'off'), hidden)
+        self.fast_path = resolve_fast_path(cfg['fast_path'], hidden)
         # Same Adam either way; the fast path runs it as one fused kernel per optimiser.
         self.opt_impl = {'fused': True} if self.fast_path != 'off' else {'foreach': True}
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg['actor_lr'], **self.opt_impl)
@@ -317,7 +375,7 @@ def train(cfg, on_step=None):
     checkpoints/latest (and no final eval), so long runs can share a machine in chunks; a SIGTERM/SIGINT
     under policies.stop_signal (as `detctl train` runs it) stops the same way.
     `on_step(step, agent)`, if given, is called after every env step (benchmarks time the loop with it)."""
-    set_training_threads(cfg.get('threads', 1))
+    set_training_threads(cfg['threads'])
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
     env = make_env(cfg['env_id'], cfg.get('env_kwargs'), randomize=cfg.get('randomize'))  # training env only
@@ -332,7 +390,7 @@ def train(cfg, on_step=None):
     agent = DDPG(obs_dim, act_dim, low, high, cfg)
     print('[detctl] %s update: %s (fast_path=%s; off = plain autograd)' % (
         cfg['algo'], {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[
-            agent.fast_path], cfg.get('fast_path', 'off')), file=sys.stderr)
+            agent.fast_path], cfg['fast_path']), file=sys.stderr)
     buffer = ReplayBuffer(min(cfg['buffer_size'], cfg['total_steps']), obs_dim, act_dim, seed=seed + 1)
     step, episode, wall0 = 0, 0, 0.0
     obs, _ = env.reset(seed=seed)
@@ -351,8 +409,8 @@ def train(cfg, on_step=None):
         print('[detctl] %s holds no replay: refilling it with %d steps of the current actor (with exploration '
               'noise) before the next update' % (cfg['resume'], refill), file=sys.stderr)
 
-    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=step, start_updates=agent.critic_updates,
+    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg['tensorboard'],
+                       progress=cfg['progress'], start_step=step, start_updates=agent.critic_updates,
                        start_wall=wall0)
     ep_ret, ep_len = 0.0, 0
     noise_dur = cfg['noise_anneal_steps']
@@ -368,7 +426,7 @@ def train(cfg, on_step=None):
                         seed=seed + 10_000)
         result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
         logger.evaluation(step, result['mean'], result['std'], rets)
-        if cfg.get('keep_best', True) and result['mean'] > best_mean:
+        if cfg['keep_best'] and result['mean'] > best_mean:
             best_mean = result['mean']
             save_best(best_path, agent, cfg, spec, step, episode, result)
         return result
@@ -402,7 +460,7 @@ def train(cfg, on_step=None):
             episode += 1
             logger.episode(step, ep_ret, ep_len)
             ep_ret, ep_len = 0.0, 0
-            pause = 0 < int(cfg.get('pause_at') or 0) <= step or stop_signal.requested() is not None
+            pause = 0 < int(cfg['pause_at'] or 0) <= step or stop_signal.requested() is not None
             if want_ckpt or pause:
                 save(latest, agent, cfg, spec, step, episode, np_rng, env,
                      buffer if cfg['save_replay'] else None, last_eval, wall_s=logger.wall())

@@ -121,7 +121,7 @@ class OnlineLearner:
     """Replay + DDPG/TD3 agent + accounting. Not thread-safe: one thread calls insert/update/persist."""
 
     def __init__(self, cfg, utd=None):
-        set_training_threads(cfg.get('threads', 1))
+        set_training_threads(cfg['threads'])
         self.cfg = cfg
         seed = int(cfg['seed'])
         self.obs_dim, self.act_dim, self.low, self.high, self.spec = env_shapes(cfg['env_id'], cfg.get('env_kwargs'))
@@ -251,7 +251,7 @@ def train_offline(cfg, transitions, updates, out_dir, log=print):
         n, len(learner.sources), {k: v for k, v in learner.rejected.items() if v} or 'none'))
     for i in range(int(updates)):
         learner.update()
-        if (i + 1) % max(1, int(cfg.get('log_every', 1000))) == 0:
+        if (i + 1) % max(1, int(cfg['log_every'])) == 0:
             log('[detctl] update %d/%d %s' % (i + 1, updates, {k: round(v, 4) for k, v in learner.losses().items()}))
     learner.persist(os.path.join(out_dir, 'learner'))
     return learner.save_actor(os.path.join(out_dir, 'final'))

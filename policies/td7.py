@@ -19,7 +19,6 @@ import dataclasses
 import json
 import math
 import os
-import sys
 import time
 from typing import Optional
 
@@ -37,6 +36,7 @@ from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
 from policies.logger import RunLogger
+from policies.randomization import KEYS as RANDOMIZE_KEYS
 from policies.sale import Encoder, SaleActor, TD7Policy, TwinCritic, td7_policy_spec
 
 
@@ -46,6 +46,8 @@ class TD7Config:
     algo: str = option('td7', 'algorithm name (set by the CLI)')
     env_id: str = option('', 'Gymnasium environment id (set by the CLI)')
     env_kwargs: dict = option({}, 'keyword arguments for gymnasium.make')
+    randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
+                             '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
     seed: int = option(0, 'seed of torch, numpy, the env and the replay draws')
     total_steps: int = option(1_000_000, 'env steps to train for')
     learning_starts: int = option(25_000, 'uniform random actions before the first update')
@@ -365,7 +367,7 @@ def train(cfg, on_step=None):
     if given, is called after every env step (benchmarks time the loop with it)."""
     hp = check_config(TD7Config, cfg)
     set_training_threads(hp.threads)
-    env = make_env(hp.env_id, hp.env_kwargs)
+    env = make_env(hp.env_id, hp.env_kwargs, randomize=hp.randomize)   # the training env only
     eval_env = make_env(hp.env_id, hp.env_kwargs)
     spec = env_spec_for(hp.env_id, hp.env_kwargs, env)
     obs_dim = int(np.prod(env.observation_space.shape))

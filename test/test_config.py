@@ -34,3 +34,33 @@ def test_errors_are_clear(tmp_path):
         load_config('td3', 'Hopper-v5', str(bad))
     with pytest.raises(ConfigError, match='unknown algorithm'):
         load_config('sac', 'Hopper-v5')
+
+
+def test_typed_configs_write_each_default_once_and_check_sets():
+    import dataclasses
+    import os
+    from policies.config import CONFIG_ROOT, config_schema, defaults, read_yaml
+    for algo in ('td3', 'td7'):
+        schema = config_schema(algo)
+        assert all(f.metadata.get('doc') for f in dataclasses.fields(schema)), algo
+        # the folder's default.yaml restates none of the dataclass's defaults
+        base = read_yaml(os.path.join(CONFIG_ROOT, algo, 'default.yaml'))
+        assert all(base[k] != v for k, v in defaults(schema).items() if k in base), (algo, base)
+    ddpg_base = read_yaml(os.path.join(CONFIG_ROOT, 'ddpg', 'default.yaml'))
+    assert ddpg_base and all(ddpg_base[k] != v for k, v in defaults(config_schema('ddpg')).items() if k in ddpg_base)
+    assert load_config('td3', 'Hopper-v5', sets=['fast_path=off'])['fast_path'] == 'off'   # YAML's bare off
+    assert load_config('td3', 'Hopper-v5', sets=['total_steps=2e5'])['total_steps'] == 200000
+    with pytest.raises(ConfigError, match='target_sync must be one of soft | hard'):
+        load_config('td3', 'Hopper-v5', sets=['target_sync=sideways'])
+    with pytest.raises(ConfigError, match='twin_critics must be bool'):
+        load_config('td3', 'Hopper-v5', sets=['twin_critics=3'])
+    with pytest.raises(ConfigError, match='hidden must be list'):
+        load_config('ddpg', 'Hopper-v5', sets=['hidden=64'])
+
+
+def test_detctl_config_lists_every_key_with_its_type_and_doc(capsys):
+    from detctl_ros.cli import main
+    assert main(['config', 'td7', '--env', 'Hopper-v5', '--set', 'lap=false']) == 0
+    out = capsys.readouterr().out
+    line = next(l for l in out.splitlines() if l.startswith('lap '))
+    assert 'false' in line and 'bool' in line and 'LAP' in line
