@@ -4,6 +4,11 @@
 process watches the topics, prints each episode's return next to offline `detctl eval`'s for the same seed,
 the control latency (state seen -> command seen) p50/p99 and the loop rate, then stops the policy node
 (which must publish zero effort) and the bridge.
+
+Lockstep: each return must equal `detctl eval`'s bit for bit. Realtime: the bridge holds its first state until
+the policy answers it (wait_for_commander), only episodes the policy drove from first to last step count
+(`uncommanded_steps` 0 in the bridge's summary), each must reach REALTIME_MIN_FRACTION of `detctl eval`'s
+return, and the bridge's real-time factor and period overruns are printed.
 """
 import argparse
 import json
@@ -17,6 +22,9 @@ import numpy as np
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ACTORS = os.path.join(REPO, 'results', 'actors')
+# realtime over topics is not bit-exact (the command for a state lands in the step after it only if it comes
+# within the period); an episode still counts as served well at this fraction of the offline return
+REALTIME_MIN_FRACTION = 0.9
 
 
 def shipped_actor(env_id):
@@ -71,6 +79,7 @@ def main(argv=None):
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray, String
 
     procs = []
@@ -103,6 +112,17 @@ def main(argv=None):
     node.create_subscription(JointState, 'joint_states', on_state, qos)
     node.create_subscription(Float64MultiArray, 'effort_controller/commands', on_cmd, qos)
     node.create_subscription(String, 'episodes', lambda m: episodes.append(json.loads(m.data)), QoSProfile(depth=100))
+    bridge_diag = {}  # the bridge's newest /diagnostics values
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == '/sim_bridge':
+                bridge_diag.update({kv.key: kv.value for kv in st.values})
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+
+    def driven():
+        # realtime: an episode with zero-effort steps (no command in time) was not the policy's alone
+        return [e for e in episodes if not e.get('uncommanded_steps')]
 
     # the env as the actor was trained on it (its observation blocks, termination, ...): the manifest's kwargs
     from policies.checkpoint import load_manifest
@@ -114,7 +134,7 @@ def main(argv=None):
     t0 = time.time()
     status = 0
     try:
-        while len(episodes) < args.episodes:
+        while len(driven()) < args.episodes:
             rclpy.spin_once(node, timeout_sec=0.1)
             for pr in procs:
                 if pr.poll() is not None:
@@ -147,12 +167,27 @@ def main(argv=None):
     if status:
         return status
 
-    eps = episodes[:args.episodes]
+    skipped = [e for e in episodes if e.get('uncommanded_steps')]
+    if skipped:
+        print('[demo] not counted (steps with zero effort for lack of a command): %s' % ', '.join(
+            'episode %d (%d of %d steps)' % (e['episode'], e['uncommanded_steps'], e['length']) for e in skipped))
+    eps = driven()[:args.episodes]
     offline = offline_returns(checkpoint, [e['seed'] for e in eps])
-    print('\n%-8s %-6s %-8s %-18s %-18s %s' % ('episode', 'seed', 'length', 'return (topics)', 'return (eval)', 'match'))
+    rows = [('episode', 'seed', 'length', 'return (topics)', 'return (eval)', 'match')]
+    below = 0
     for e, off in zip(eps, offline):
-        print('%-8d %-6d %-8d %-18.3f %-18.3f %s' % (e['episode'], e['seed'], e['length'], e['return'], off,
-                                                    'exact' if e['return'] == off else 'diff %.3g' % (e['return'] - off)))
+        if e['return'] == off:
+            match = 'exact'
+        else:
+            frac = e['return'] / off if off else float('nan')
+            ok = args.mode == 'realtime' and frac >= REALTIME_MIN_FRACTION
+            below += args.mode == 'realtime' and not ok
+            match = 'diff %.3g (%.1f %% of eval%s)' % (e['return'] - off, 100 * frac, '' if ok else ', TOO LOW')
+        rows.append((str(e['episode']), str(e['seed']), str(e['length']), '%.3f' % e['return'], '%.3f' % off, match))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    print()
+    for r in rows:  # columns as wide as their widest cell: episode seeds past 0 have ten digits
+        print('  '.join(c.ljust(w) for c, w in zip(r, widths)) + '  ' + r[-1])
     lat = np.array(latency) * 1e6
     print('\ncontrol latency (state seen -> command seen, this observer): p50 %.0f us, p99 %.0f us over %d steps'
           % (np.percentile(lat, 50), np.percentile(lat, 99), len(lat)))
@@ -161,13 +196,21 @@ def main(argv=None):
     steps, wall = sum(e['length'] for e in eps), sum(e['wall_s'] for e in eps)
     print('control loop: %d steps in %.1f s = %.0f steps/s (%s, timed by sim_bridge)' % (
         steps, wall, steps / wall, args.mode))
+    if args.mode == 'realtime':
+        print('realtime: factor %s over the last 2 s, %s overall; %s period overruns, %s steps dropped, %s '
+              'commands superseded (sim_bridge /diagnostics)' % tuple(bridge_diag.get(k, '?') for k in (
+                  'realtime_factor', 'realtime_factor_total', 'period_overruns', 'steps_dropped',
+                  'commands_superseded')))
+        if below:
+            print('[demo] %d of %d realtime episodes below %.0f %% of detctl eval\'s return'
+                  % (below, len(eps), 100 * REALTIME_MIN_FRACTION), file=sys.stderr)
     zero = last_cmd[0] is not None and not np.any(last_cmd[0])
     print('stop: last command after SIGINT %s' % ('is zero effort' if zero else 'is NOT zero: %s' % last_cmd[0]))
     if args.video:
         os.environ.setdefault('MUJOCO_GL', 'osmesa')
         from detctl_ros.cli import main as detctl
         detctl(['eval', checkpoint, '--episodes', '1', '--seed', str(eps[0]['seed']), '--video', args.video])
-    return 0 if zero else 1
+    return 0 if zero and not below else 1
 
 
 if __name__ == '__main__':

@@ -269,6 +269,49 @@ def bridge_spec_problems(env_spec_doc, manifest):
     return (list(cj) if cj else None), probs
 
 
+class RateMatch:
+    """Realtime: states faster than the actor's trained control period are decimated to it (the latest state
+    when one is due, one command per period); a slower stream is flagged. Stamps in integer ns.
+
+    A state is due at most `tolerance` of a period early (jitter of a robot's broadcaster), and the schedule
+    advances by whole periods, so the commands keep the trained rate on average."""
+
+    SLOW_FACTOR = 1.5  # input period above this x the trained one: flagged
+
+    def __init__(self, period_s, tolerance=0.25):
+        self.period_ns = int(round(period_s * 1e9))
+        self.early_ns = int(self.period_ns * tolerance)
+        self.due = None
+        self.prev = None           # stamp of the previous state seen (answered or not)
+        self.input_period_s = math.nan  # smoothed interval between states
+        self.decimated = 0
+
+    def admit(self, stamp_ns):
+        """True: answer this state; False: skipped (counted), a later one is due."""
+        if self.prev is not None and stamp_ns > self.prev:
+            gap = (stamp_ns - self.prev) * 1e-9
+            ip = self.input_period_s
+            self.input_period_s = gap if ip != ip else 0.9 * ip + 0.1 * gap
+        if self.prev is not None and stamp_ns < self.prev:  # a restarted source: stamps start again
+            self.due = None
+        self.prev = stamp_ns
+        if self.period_ns <= 0 or self.due is None or stamp_ns >= self.due - self.early_ns:
+            if self.due is None or stamp_ns - self.due > self.period_ns:
+                self.due = stamp_ns  # first state, or a gap longer than a period: the schedule restarts here
+            self.due += self.period_ns
+            return True
+        self.decimated += 1
+        return False
+
+    def slow(self):
+        """The input comes slower than the trained control rate."""
+        return self.period_ns > 0 and self.input_period_s > self.SLOW_FACTOR * self.period_ns * 1e-9
+
+    def reset(self):
+        self.due = self.prev = None
+        self.input_period_s = math.nan
+
+
 class Served:
     """One loaded checkpoint ready to serve: actor, observation builder, effort mapper (swapped as a unit)."""
 
@@ -290,11 +333,12 @@ class Served:
 
 class Decision:
     """What the node does with one input: publish `effort` (or nothing when None), and why."""
-    __slots__ = ('effort', 'reason', 'detail', 'obs', 'action', 'republished')
+    __slots__ = ('effort', 'reason', 'detail', 'obs', 'action', 'republished', 'state')
 
     def __init__(self, effort, reason=None, detail='', obs=None, action=None, republished=False):
         self.effort, self.reason, self.detail, self.obs, self.action = effort, reason, detail, obs, action
         self.republished = republished  # the stamp was answered already (see PolicyCore.resend)
+        self.state = None  # (stamp_ns, names, position, velocity) of the joint state answered, for the supervisor
 
 
 class Bad:
@@ -497,6 +541,11 @@ class PolicyCore:
         return d
 
     def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None, bad=None):
+        d = self._decide(stamp_ns, names, position, velocity, effort, now_ns, odom, extra, bad)
+        d.state = (stamp_ns, names, position, velocity)
+        return d
+
+    def _decide(self, stamp_ns, names, position, velocity, effort, now_ns, odom, extra, bad):
         if bad is not None:
             return self._answered(stamp_ns, bad)
         if self.blocked:

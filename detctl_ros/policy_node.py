@@ -23,12 +23,12 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
-from std_srvs.srv import Trigger
+from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension, String
+from std_srvs.srv import SetBool, Trigger
 
-from detctl_ros import package_uri
+from detctl_ros import package_uri, safety
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
-                                     RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
+                                     RateMatch, RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
 from detctl_ros.spin import init_with_stop_flag, make_executor, spin, wall_timer
 from detctl_ros.transition_msg import TransitionError, unpack_extras
@@ -128,6 +128,38 @@ class PolicyNode(LifecycleNode):
                         '(0 = never)', read_only=True))
         self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
                                                         "'single', 'events' or 'multi' (rclpy executors)"))
+        # safety supervisor (detctl_ros/safety.py) and control-rate matching; read at configure
+        self.declare_parameter('effort_limits', [0.0], d('N·m / N per command joint (one value: every joint): '
+                                                         'efforts are clamped to +-this within the actor\'s '
+                                                         'effort range; 0 = the action spec\'s range alone'))
+        self.declare_parameter('slew_rate', [0.0], d('N·m/s per command joint (one value: every joint): the '
+                                                     'most an effort may change per second of state time; 0 = off'))
+        self.declare_parameter('soft_start', 'realtime', d("ramp efforts from zero over ramp_s after activate: "
+                                                           "'realtime' (not towards a bridge announcing lockstep, "
+                                                           "whose episodes stay exactly detctl eval's), 'always', "
+                                                           "'never'"))
+        self.declare_parameter('ramp_s', 0.5, d('s of state time the soft start takes'))
+        self.declare_parameter('stop_behaviour', 'zero', d("on deactivate, e-stop, joint guard, shutdown and bad "
+                                                           "input: 'zero' effort, or 'damping' (-damping_kd * "
+                                                           "joint velocity for damping_s, then zero)"))
+        self.declare_parameter('damping_kd', [1.0], d('N·m·s/rad (N·s/m) per command joint (one value: every '
+                                                      'joint) for stop_behaviour damping'))
+        self.declare_parameter('damping_s', 1.0, d('s the damping stop lasts before zero effort'))
+        self.declare_parameter('guard_margin', 0.5, d('rad / m: a joint this far beyond its range stops the robot '
+                                                      '(stop_behaviour, then inactive); < 0 = no joint guard'))
+        self.declare_parameter('guard_joints', [''], d('joints whose range guard_lower/guard_upper give (default: '
+                                                       'the manifest\'s joint_limits, else none, or with '
+                                                       'guard_from_env those of the env the actor was trained on)'))
+        self.declare_parameter('guard_lower', [0.0], d('lower range of each of guard_joints (rad / m)'))
+        self.declare_parameter('guard_upper', [0.0], d('upper range of each of guard_joints (rad / m)'))
+        self.declare_parameter('guard_from_env', False, d('guard the limited joints of the env the actor was trained '
+                                                          'on when neither guard_joints nor the manifest give ranges '
+                                                          '(off: some envs reset outside them, Ant-v5\'s ankles by '
+                                                          '0.52 rad)'))
+        self.declare_parameter('control_period', 0.0, d('s: the actor\'s control period; realtime states faster '
+                                                        'than it are decimated to it, slower ones flagged on '
+                                                        '/diagnostics; 0 = the manifest\'s, else its env\'s dt; '
+                                                        '< 0 = no rate matching'))
 
         self.counters = RejectCounters(self.get_parameter('log_throttle').value)
         self.latency = LatencyStats()
@@ -154,6 +186,13 @@ class PolicyNode(LifecycleNode):
         self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
         self.unmatched = 0          # states left unanswered: nobody subscribed to our commands yet
         self.matched = False        # a command subscriber was seen (asked again after a sim restart only)
+        self.supervisor = None      # safety.Supervisor while configured
+        self.rate = None            # RateMatch while configured (realtime only)
+        self.estopped = False       # latched e-stop: no activation until cleared
+        self.estops = 0
+        self.stop_cause = None      # why the next deactivation happens (guard, estop; else 'deactivate')
+        self.env_facts = {}         # (env id, kwargs) -> (control period, joint limits) of a trained-on env
+        self.said_slow = False
 
         self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -175,6 +214,9 @@ class PolicyNode(LifecycleNode):
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
         self.create_service(Trigger, '~/reload', self.on_reload)
+        # e-stop: latched on the first true; false (or the service with false) clears it, then activate again
+        self.create_subscription(Bool, '~/estop', self.on_estop_msg, STATE_QOS)
+        self.create_service(SetBool, '~/set_estop', self.on_estop_service)
         wall_timer(self, self.get_parameter('watchdog_period').value, self.on_watchdog)
         wall_timer(self, self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self.on_set_parameters)
@@ -193,6 +235,10 @@ class PolicyNode(LifecycleNode):
             self.get_logger().info('explore mode without a checkpoint: waiting for the first one announced on '
                                    '%s (no commands until then)' % follow)
             return TransitionCallbackReturn.SUCCESS
+        if self.get_parameter('soft_start').value not in safety.SOFT_START:
+            self.get_logger().error('soft_start must be one of %s, got %r' % (
+                ', '.join(safety.SOFT_START), self.get_parameter('soft_start').value))
+            return TransitionCallbackReturn.FAILURE
         if not path:
             self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir> (or, in explore '
                                     'mode, -p follow_topic:=<trainer announcements>)')
@@ -204,7 +250,9 @@ class PolicyNode(LifecycleNode):
             self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
                                    self.get_parameter('max_state_age').value,
                                    self.get_parameter('odom_max_skew').value)
+            self.supervisor = self._make_supervisor(served)
         except Exception as e:  # noqa: BLE001 - any load failure is reported, never a crash
+            self.core = self.supervisor = None
             self.get_logger().error('configure failed: %s' % e)
             return TransitionCallbackReturn.FAILURE
         self._check_sim_spec()
@@ -218,26 +266,159 @@ class PolicyNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
+        if self.estopped:
+            self.get_logger().error('activate refused: the e-stop is engaged (clear it with false on %s or %s)'
+                                    % (self.estop_topic(), self.get_fully_qualified_name() + '/set_estop'))
+            return TransitionCallbackReturn.FAILURE
         if self.core is not None:
             self.core.reset_inputs()
+        if self.rate is not None:
+            self.rate.reset()
+        if self.supervisor is not None:
+            self.supervisor.activate(self._soft_start_wanted())
         self.watchdog.reset()
         self.active = True
         return super().on_activate(state)
 
     def on_deactivate(self, state):
         self.active = False
-        self.publish_zero('deactivated')
+        cause, self.stop_cause = self.stop_cause or 'deactivate', None
+        sup = self.supervisor
+        if sup is None or sup.begin_stop(cause, time.monotonic()) is not None:
+            self.publish_zero('deactivated' if cause == 'deactivate' else cause)
+        self._log_supervisor()
         return super().on_deactivate(state)
 
     def on_cleanup(self, state):
         self.core, self.ready, self.explore, self.awaiting_checkpoint = None, None, None, False
+        self.supervisor = self.rate = None
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
         if self.active:
             self.active = False
+            if self.supervisor is not None:
+                self.supervisor.begin_stop('shutdown', time.monotonic())
             self.publish_zero('shutdown')
         return TransitionCallbackReturn.SUCCESS
+
+    # ------------------------------------------------------------------------------------ safety
+    def _trained_facts(self, manifest):
+        """(control period s or None, joint limits or None) the actor was trained with: the manifest's, else
+        those of the env it names (made once per env; its joint limits only with guard_from_env)."""
+        period, limits = manifest.get('control_period'), manifest.get('joint_limits')
+        from_env = limits is None and self.get_parameter('guard_from_env').value
+        if (period is None or from_env) and manifest.get('env_id'):
+            key = (manifest['env_id'], json.dumps(manifest.get('env_kwargs') or {}, sort_keys=True))
+            if key not in self.env_facts:
+                try:
+                    self.env_facts[key] = safety.env_facts(manifest['env_id'], manifest.get('env_kwargs'))
+                except Exception as e:  # noqa: BLE001 - a robot without the sim's assets: parameters only
+                    self.get_logger().warning('cannot read the control period and joint ranges of %s (%s): set '
+                                              'control_period and guard_joints/guard_lower/guard_upper'
+                                              % (manifest['env_id'], e))
+                    self.env_facts[key] = (None, {})
+            dt, lim = self.env_facts[key]
+            period = dt if period is None else period
+            limits = lim if from_env else limits
+        return period, dict(limits or {})
+
+    def _make_supervisor(self, served, keep=None):
+        """The supervisor for this actor's command joints from the parameters (raises on bad ones). keep: an
+        older supervisor whose state carries over (the command order changed under it)."""
+        g = lambda name: self.get_parameter(name).value  # noqa: E731
+        joints = served.efforts.command_joints
+        n = len(joints)
+        limits = safety.per_joint(g('effort_limits'), n, 'effort_limits')
+        if limits is not None:
+            limits = np.where(limits > 0, limits, np.inf)  # 0: the action spec's range alone
+        lo, hi = safety.effort_bounds(served.manifest['action_spec'], joints, limits)
+        period, ranges = self._trained_facts(served.manifest)
+        guard = None
+        if g('guard_margin') >= 0:
+            named = [x for x in g('guard_joints') if x]
+            if named:
+                lower, upper = list(g('guard_lower')), list(g('guard_upper'))
+                if not len(lower) == len(upper) == len(named):
+                    raise ValueError('guard_joints (%d), guard_lower (%d) and guard_upper (%d) differ in length'
+                                     % (len(named), len(lower), len(upper)))
+                ranges = {j: [a, b] for j, a, b in zip(named, lower, upper)}
+            guard = safety.JointGuard(ranges, g('guard_margin')) if ranges else None
+        sup = safety.Supervisor(joints, lo, hi, safety.per_joint(g('slew_rate'), n, 'slew_rate'), g('ramp_s'),
+                                g('stop_behaviour'), safety.per_joint(g('damping_kd'), n, 'damping_kd'),
+                                g('damping_s'), guard)
+        if keep is not None:
+            sup.adopt(keep)
+        cp = g('control_period')
+        period = period if cp == 0 else (cp if cp > 0 else None)
+        if self.rate is None or period is None or self.rate.period_ns != int(round(period * 1e9)):
+            self.rate = RateMatch(period) if period else None
+        return sup
+
+    def _soft_start_wanted(self):
+        how = self.get_parameter('soft_start').value
+        return how == 'always' or (how == 'realtime' and not self._lockstep())
+
+    def _lockstep(self):
+        return (self.sim_spec or {}).get('mode') == 'lockstep'
+
+    def _log_supervisor(self):
+        sup = self.supervisor
+        if sup is None or not sup.events:
+            return
+        for kind, line in sup.events:
+            if kind == 'guard':
+                self.get_logger().error(line)
+            elif kind == 'ramp':
+                self.get_logger().info(line)
+            else:
+                self.get_logger().warning(line)
+        sup.events.clear()
+
+    def _stop_answer(self, stamp_ns, names, velocity):
+        """While the supervisor damps after a stop: this state's damping effort, or the final zero."""
+        sup = self.supervisor
+        effort = sup.stop_command(stamp_ns * 1e-9, time.monotonic(), names if len(velocity) == len(names) else None,
+                                  velocity)
+        if sup.state == 'stopped':
+            self.publish_zero('%s, after damping' % sup.cause)
+        else:
+            self._publish(effort)
+        self._log_supervisor()
+
+    def _trip(self, cause, state):
+        """A latched stop from inside the serving path (joint guard): deactivate, the stop behaviour answers."""
+        self.stop_cause = cause
+        self.trigger_deactivate()
+        if self.supervisor is not None and self.supervisor.stopping and state is not None:
+            self._stop_answer(state[0], state[1], state[3])  # this state is answered by the damping already
+
+    def estop_topic(self):
+        return self.get_fully_qualified_name() + '/estop'
+
+    def on_estop_msg(self, msg):
+        self._estop(bool(msg.data), 'topic %s' % self.estop_topic())
+
+    def on_estop_service(self, request, response):
+        self._estop(bool(request.data), 'service')
+        response.success = True
+        response.message = ('e-stop engaged: stopped' if self.estopped else
+                            'e-stop clear: activate to serve again' if not self.active else 'e-stop clear')
+        return response
+
+    def _estop(self, engage, via):
+        if engage:
+            if not self.estopped:
+                self.estops += 1
+                self.get_logger().error('E-STOP engaged (%s): stopping; clear it (false) and activate again to '
+                                        'serve' % via)
+            self.estopped = True
+            if self.active:
+                self.stop_cause = 'estop'
+                self.trigger_deactivate()
+        elif self.estopped:
+            self.estopped = False
+            self.get_logger().warning('e-stop cleared (%s): inactive until activated' % via)
 
     # ------------------------------------------------------------------------------------ inputs
     def on_joint_state(self, msg):
@@ -247,7 +428,13 @@ class PolicyNode(LifecycleNode):
         self._swap_if_ready()  # hot reload: between two commands, never within one
         core = self.core
         if not self.active or core is None:
-            if self.active and self.awaiting_checkpoint:
+            if core is not None and self.supervisor is not None and self.supervisor.stopping:
+                st = msg.header.stamp
+                stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+                if core.gate.classify(stamp_ns) == 'new':  # one command per stamp, damping included
+                    core.gate.accept(stamp_ns)
+                    self._stop_answer(stamp_ns, msg.name, msg.velocity)
+            elif self.active and self.awaiting_checkpoint:
                 self._reject('no_checkpoint', 'no checkpoint announced on %s yet'
                              % self.get_parameter('follow_topic').value, 'no')
             return
@@ -261,10 +448,13 @@ class PolicyNode(LifecycleNode):
         if self.sim_spec is None and self._spec_on_its_way():
             return
         st = msg.header.stamp
+        stamp_ns = st.sec * 1_000_000_000 + st.nanosec
+        if (self.rate is not None and not self._lockstep() and core.gate.classify(stamp_ns) == 'new'
+                and not self.rate.admit(stamp_ns)):
+            return  # faster than the actor's control period: a later state is answered (counted: decimated)
         now_ns = self.get_clock().now().nanoseconds if core.max_age_ns else None
         self.seen_joints = msg.name
-        d = core.on_joint_state(st.sec * 1_000_000_000 + st.nanosec, msg.name, msg.position, msg.velocity,
-                                msg.effort, now_ns)
+        d = core.on_joint_state(stamp_ns, msg.name, msg.position, msg.velocity, msg.effort, now_ns)
         if d.republished:
             self._resend_if_lost(core)
             return
@@ -363,7 +553,26 @@ class PolicyNode(LifecycleNode):
             return
         if d.obs is not None:
             self.last_obs = d.obs
-        self._publish(d.effort)
+        effort = d.effort
+        sup = self.supervisor
+        if sup is not None and d.state is not None:
+            stamp_ns, names, position, velocity = d.state
+            if d.reason is not None:
+                effort = sup.bad_input(stamp_ns * 1e-9, names if len(velocity) == len(names) else None, velocity,
+                                       effort)
+            else:
+                effort = sup.command(effort, stamp_ns * 1e-9, names, position if len(position) == len(names)
+                                     else None)
+                if effort is None:  # joint guard
+                    self._log_supervisor()
+                    self._trip('guard', d.state)
+                    return
+                self.core.last_effort = effort
+            if effort is not d.effort:  # a resend repeats what was sent
+                self.core.sent = (stamp_ns, effort)
+            if sup.events:
+                self._log_supervisor()
+        self._publish(effort)
         self.answer_t = time.monotonic()
         self.latency.add(time.perf_counter() - t0)
 
@@ -395,6 +604,9 @@ class PolicyNode(LifecycleNode):
 
     def on_watchdog(self):
         self._swap_if_ready()  # same thread as the state callback: still between two commands
+        if self.supervisor is not None and self.supervisor.expire(time.monotonic()) is not None:
+            self.publish_zero('%s, after damping (no state came)' % self.supervisor.cause)
+            self._log_supervisor()
         core = self.core
         if (self.active and core is not None and core.pending is not None and self.pending_since is not None
                 and self.watchdog.timeout > 0 and time.monotonic() - self.pending_since > self.watchdog.timeout):
@@ -408,6 +620,8 @@ class PolicyNode(LifecycleNode):
             self.watchdog_trips += 1
             self.get_logger().warning('no joint_states for %.3f s: zero effort until data returns'
                                       % self.watchdog.timeout)
+            if self.supervisor is not None:
+                self.supervisor.watchdog(self._soft_start_wanted())  # counted; soft start again on return
             self.publish_zero('watchdog', stop=False)
 
     # ------------------------------------------------------------------------------------ hot reload
@@ -472,6 +686,15 @@ class PolicyNode(LifecycleNode):
             self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
                                    self.get_parameter('max_state_age').value,
                                    self.get_parameter('odom_max_skew').value)
+            try:
+                self.supervisor = self._make_supervisor(served)
+            except ValueError as e:  # parameters that cannot apply to this actor: it is not served
+                self.core = None
+                self.reload_failures += 1
+                self.last_reload = 'refused %s: %s' % (served.path, e)
+                self.get_logger().error('cannot serve %s: %s' % (served.checkpoint_id, e))
+                return
+            self.supervisor.activate(self._soft_start_wanted())
             self.awaiting_checkpoint = False
             self.reloads += 1
             self.last_reload = 'ok %s' % served.checkpoint_id
@@ -547,6 +770,8 @@ class PolicyNode(LifecycleNode):
             self.matched = False  # its command subscription is a new one: wait until it matched us
             self.get_logger().info('the simulator restarted (session %s -> %s): stamps start again'
                                    % (old, doc.get('session')))
+        if self.supervisor is not None and self._lockstep() and self.get_parameter('soft_start').value == 'realtime':
+            self.supervisor.cancel_ramp()  # a lockstep episode stays exactly detctl eval's
         self._check_sim_spec()
 
     def _check_sim_spec(self):
@@ -561,6 +786,8 @@ class PolicyNode(LifecycleNode):
             else:
                 self.sim_command_joints = cj
                 served.efforts = EffortMapper(served.manifest['action_spec'], cj)
+                if self.supervisor is not None:
+                    self.supervisor = self._make_supervisor(served, keep=self.supervisor)
                 self.get_logger().info('commanding in the simulator\'s announced order %s' % cj)
         self.core.blocked = '; '.join(probs) or None
         if probs:
@@ -582,6 +809,17 @@ class PolicyNode(LifecycleNode):
             st.level, st.message = DiagnosticStatus.WARN, 'no joint_states (watchdog)'
         else:
             st.level, st.message = DiagnosticStatus.OK, 'serving'
+        if self.estopped:
+            st.level, st.message = DiagnosticStatus.ERROR, 'e-stop engaged'
+        slow = self.rate is not None and not self._lockstep() and self.rate.slow()
+        if slow:
+            line = ('joint_states at %.1f Hz, slower than the actor\'s trained %.1f Hz' % (
+                1.0 / self.rate.input_period_s, 1e9 / self.rate.period_ns))
+            if st.level == DiagnosticStatus.OK:
+                st.level, st.message = DiagnosticStatus.WARN, line
+            if not self.said_slow:
+                self.said_slow = True
+                self.get_logger().warning(line + ': commands come at the input rate (logged once)')
         vals = {
             'checkpoint': served.checkpoint_id if served else '',
             'checkpoint_path': getattr(served, 'path', '') if served else '',
@@ -604,6 +842,19 @@ class PolicyNode(LifecycleNode):
         }
         if served is not None and served.explore is not None:
             vals['explore_sigma'] = '%.4f' % served.explore.sigma()
+        sup = self.supervisor
+        vals['estop'] = str(int(self.estopped))
+        vals['estops'] = str(self.estops)
+        if sup is not None:
+            vals['supervisor_state'] = sup.state + (' (%s)' % sup.cause if sup.cause else '')
+            vals['stop_behaviour'] = sup.stop
+            vals.update({k: str(v) for k, v in sup.counts.items()})
+        if self.rate is not None:
+            vals['trained_rate_hz'] = '%.1f' % (1e9 / self.rate.period_ns)
+            ip = self.rate.input_period_s
+            vals['input_stamp_rate_hz'] = '%.1f' % (1.0 / ip) if ip == ip and ip > 0 else 'nan'
+            vals['decimated'] = str(self.rate.decimated)
+            vals['input_slower_than_trained'] = str(int(slow))
         vals.update({'rejected_' + r: str(self.counters.counts.get(r, 0)) for r in REJECT_REASONS})
         st.values = [KeyValue(key=k, value=v) for k, v in vals.items()]
         arr = DiagnosticArray(status=[st])

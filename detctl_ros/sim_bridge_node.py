@@ -27,6 +27,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -38,7 +39,9 @@ from std_srvs.srv import Trigger
 from detctl_ros import transition_msg
 from detctl_ros.spin import init_with_stop_flag, spin, wall_timer
 from sim_bridge import spec as S
+from detctl_ros.publisher_gid import GidTaker
 from sim_bridge.bridge import STOP_LABEL, Bridge, Sim, Throttle, answered_stamp, episode_seed
+from sim_bridge.commander import CommanderGate
 from sim_bridge.flow import AckWindow
 
 # ros2_control's controllers and broadcasters use the default profile: reliable, keep-last 10, volatile.
@@ -47,6 +50,20 @@ STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
 COMMAND_QOS = STATE_QOS
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class TakenByTheNode(CallbackGroup):
+    """The command subscription's group: the executor never takes from it. The node takes each command
+    itself, with its publisher's GID (detctl_ros.publisher_gid), which rclpy's callbacks do not get."""
+
+    def can_execute(self, entity):
+        return False
+
+    def beginning_execution(self, entity):
+        return False
+
+    def ending_execution(self, entity):
+        pass
 
 
 def _arr(values):
@@ -121,6 +138,13 @@ class SimBridgeNode(Node):
                         '(one that exits stops holding at once)', **ro))
         self.declare_parameter('diagnostics_period', 1.0, ParameterDescriptor(
             description='seconds between /diagnostics messages', **ro))
+        self.declare_parameter('wait_for_commander', True, ParameterDescriptor(
+            description='realtime: hold the first state (republished, zero effort, no step) until a commander '
+                        'has answered it, so a policy that takes seconds to load drives every episode from its '
+                        'first step (lockstep always waits for answers)', **ro))
+        self.declare_parameter('commander', '', ParameterDescriptor(
+            description='node whose effort commands are applied (a name, or /namespace/name); empty = the first '
+                        'publisher matched. Commands of any other publisher are refused, counted and logged', **ro))
         p = lambda name: self.get_parameter(name).value  # noqa: E731
 
         self.mode = p('mode')
@@ -164,7 +188,8 @@ class SimBridgeNode(Node):
         self.announced_wait = False  # the start-up "waiting for the first command" line was logged
         self.started_wall = 0.0       # monotonic time of the first state
         c = self.bridge.counters
-        c.update(terminal_answers=0, discarded_answers=0, ack_holds=0, ack_expired=0, bad_acks=0)
+        c.update(terminal_answers=0, discarded_answers=0, ack_holds=0, ack_expired=0, bad_acks=0,
+                 other_commander=0, commands_superseded=0)
         self.ack_hold_s = 0.0     # lockstep: wall time spent holding for slow consumers
         self.hold_since = None    # when the current hold began (None = not holding for a consumer)
 
@@ -185,7 +210,14 @@ class SimBridgeNode(Node):
         self.pub_episodes = self.create_publisher(String, 'episodes', QoSProfile(depth=100))
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', QoSProfile(depth=10))
         self.sub_cmd = self.create_subscription(Float64MultiArray, 'effort_controller/commands',
-                                                self.on_command, COMMAND_QOS)
+                                                self.on_command, COMMAND_QOS, callback_group=TakenByTheNode())
+        self.commands = GidTaker(self.sub_cmd)
+        self.gate = CommanderGate(p('commander'))
+        self.graph_looked = -1e18  # monotonic time of the last look at the command topic's publishers
+        self.warned_ambiguous = False
+        if not self.commands.identifies:
+            self.get_logger().warn(f'commands cannot be told apart by publisher ({self.commands.why_not}): every '
+                                   'publisher on the command topic is obeyed')
         self.sub_ack = self.create_subscription(KeyValue, 'transitions_ack', self.on_ack, transition_msg.ACK_QOS)
         self.create_service(Trigger, 'reset', self.on_reset)
         self.create_service(Trigger, 'pause', self.on_pause)
@@ -214,7 +246,10 @@ class SimBridgeNode(Node):
         self.held_wall = -1e18
         self.published_wall = 0.0  # wall time of the current stamp's first publish (or last timeout)
         self.last_publish_wall = 0.0
-        self.cmd_since_tick = 0
+        self.held_fresh = False   # realtime: the held command has not been applied by a step yet
+        self.wait_for_commander = self.mode == 'realtime' and bool(p('wait_for_commander'))
+        self.rt_waiting = False   # realtime: the first state waits for the commander's answer
+        self.uncommanded = 0      # steps of this episode applied with zero effort for lack of a command
         self.rt_next = None       # realtime: wall-clock time the next step is due
         # realtime: monotonic time of each step over the last 2 s, for the real-time factor
         self.rt_steps = collections.deque(maxlen=max(3, int(round(2.0 / self.period)) + 1))
@@ -228,6 +263,7 @@ class SimBridgeNode(Node):
         else:
             wall_timer(self, self.period, self.on_realtime_tick)
         wall_timer(self, p('diagnostics_period'), self.publish_diagnostics)
+        wall_timer(self, self.GRAPH_PERIOD_S, self.look_at_graph)
         self.get_logger().info(
             f'{self.sim.name}: {self.mode}, dt={self.sim.dt:g}s, period={self.period:g}s, '
             f'joints={self.sim.joint_names}, commands={self.bridge.command_joints}, seed={self.bridge.seed}, '
@@ -325,6 +361,9 @@ class SimBridgeNode(Node):
 
     def publish_episode(self, reason, terminated=False, truncated=False):
         summary = self.bridge.episode_summary(reason, terminated, truncated)
+        # realtime: steps given zero effort because no command was there (0 = the commander drove all of it)
+        summary['uncommanded_steps'] = self.uncommanded
+        self.uncommanded = 0
         self.pub_episodes.publish(String(data=json.dumps(summary)))
         self.get_logger().info(
             f"episode {summary['episode']} ended ({reason}): return {summary['return']:.3f}, "
@@ -334,6 +373,11 @@ class SimBridgeNode(Node):
     def start(self):
         self.bridge.start_episode()
         self.started, self.started_wall = True, time.monotonic()
+        self.rt_waiting = self.wait_for_commander
+        if self.rt_waiting:
+            self.get_logger().info(f'realtime: holding the first state until a commander answers it on '
+                                   f'{self.sub_cmd.topic_name} (wait_for_commander; republished every '
+                                   f'{self.republish_period:g}s, no step until then)')
         self.publish_state()
         self.awaiting = True
 
@@ -394,15 +438,52 @@ class SimBridgeNode(Node):
                 f'[{self.bridge.counters[reason]} so far{f", {more} not logged" if more else ""}]')
 
     def _drain(self):
-        """(msg, info) of the commands queued behind the one being applied. In lockstep they were sent for
-        the same state (a burst): take them before the next state goes out, so none answers it."""
+        """(msg, info) of every command queued. Lockstep: those behind the one being applied were sent for
+        the same state (a burst), taken before the next state goes out so none answers it; realtime: all that
+        came since the last step (the newest is held)."""
         out = []
-        with self.sub_cmd.handle:
-            while True:
-                got = self.sub_cmd.handle.take_message(self.sub_cmd.msg_type, self.sub_cmd.raw)
-                if got is None:
-                    return out
-                out.append(got)
+        while True:
+            got = self.commands.take()
+            if got is None:
+                return out
+            out.append(got)
+
+    GRAPH_PERIOD_S = 0.25  # how often the command topic's publishers are looked up (and at an unknown GID)
+
+    def look_at_graph(self):
+        now = time.monotonic()
+        if now - self.graph_looked < 0.05:
+            return
+        self.graph_looked = now
+        pubs = [(bytes(i.endpoint_gid), '%s/%s' % (i.node_namespace.rstrip('/'), i.node_name))
+                for i in self.get_publishers_info_by_topic(self.sub_cmd.topic_name)]
+        self.gate.update(pubs)
+        self._log_gate()
+        if self.gate.ambiguous(self.commands.identifies) and not self.warned_ambiguous:
+            self.warned_ambiguous = True
+            self.get_logger().warn(f'{len(pubs)} publishers on {self.sub_cmd.topic_name} and no way to tell their '
+                                   f'commands apart ({self.commands.why_not}): all are applied')
+
+    def _log_gate(self):
+        for line in self.gate.events:
+            self.get_logger().warn(line) if line.startswith(('refusing', 'another')) else self.get_logger().info(line)
+        self.gate.events.clear()
+
+    def _from_commander(self, info):
+        """Is this command from the commander (CommanderGate)? Others are counted and logged once each."""
+        gid = info.get('publisher_gid') if info else None
+        verdict = self.gate.admit(gid)
+        if verdict == 'unknown':
+            self.look_at_graph()
+            verdict = self.gate.admit(gid)
+            if verdict == 'unknown':
+                verdict = 'commander' if self.gate.admit_unknown(gid) else 'other'
+        if self.gate.events:
+            self._log_gate()
+        if verdict == 'other':
+            self.bridge.counters['other_commander'] += 1
+            return False
+        return True
 
     def _stale(self, info):
         """Lockstep: was this command written before the current state was published? Then it cannot be
@@ -416,6 +497,8 @@ class SimBridgeNode(Node):
     def on_command(self, msg, info):
         self.bridge.counters['commands_received'] += 1
         data = msg.data
+        if not self._from_commander(info):
+            return
         if not self.started:
             self.reject('before_first_state', msg)
             return
@@ -424,10 +507,20 @@ class SimBridgeNode(Node):
             if reason:
                 self.reject(reason, msg)
                 return
-            self.cmd_since_tick += 1
-            if self.cmd_since_tick > 1:
-                self.reject('burst', msg)  # latest still wins (zero-order hold of the newest)
-            self.held, self.held_wall = ctrl, time.monotonic()
+            now = time.monotonic()
+            if self.rt_waiting:
+                if self._stale(info):
+                    self.reject('before_first_state', msg)  # written before the first state: no answer to it
+                    return
+                self.rt_waiting = False
+                who = self.gate.node_of(self.gate.commander) if self.gate.commander else 'a commander'
+                self.get_logger().info(f'realtime: {who} answered the first state after '
+                                       f'{now - self.started_wall:.2f}s: stepping')
+            if self.held_fresh:
+                # replaced before a step used it: the zero-order hold applies the newest (a commander faster
+                # than the control period, or catch-up steps); counted, not refused
+                self.bridge.counters['commands_superseded'] += 1
+            self.held, self.held_wall, self.held_fresh = ctrl, now, True
             return
         if self._stale(info):
             self.reject('burst', msg)  # written before the current state existed: not its answer
@@ -534,9 +627,15 @@ class SimBridgeNode(Node):
         The timer wakes us about once per period; the schedule, not the wake-up, decides how many steps
         are due, so a late wake-up (a loaded CPU) is caught up with up to MAX_CATCHUP steps and the sim
         keeps real time; a longer stall drops the backlog (counted) and the real-time factor shows it."""
+        for got in self._drain():  # the commands since the last tick: the newest is held
+            self.on_command(*got)
         now = time.monotonic()
         if not self.started or self.paused or (self.bridge.done and not self.auto_reset):
             self.rt_next = None
+            return
+        if self.rt_waiting:
+            if now - self.last_publish_wall >= self.republish_period:
+                self.publish_state(republish=True)  # a commander that joins later gets it too
             return
         if self.rt_next is None:
             self.rt_next = now
@@ -557,7 +656,6 @@ class SimBridgeNode(Node):
             skip = int((now - self.rt_next) / self.period)
             c['steps_dropped'] += skip
             self.rt_next += skip * self.period
-        self.cmd_since_tick = 0
         if self.flow.full(self.bridge.index, now) and self.throttle.ready('consumer_behind'):
             # real time cannot wait: say so before the consumer starts losing transitions
             self.get_logger().warn(f'realtime: a transitions consumer is {self.flow.behind(self.bridge.index, now)} '
@@ -572,6 +670,8 @@ class SimBridgeNode(Node):
                         self.get_logger().warn(f'realtime: no command for {self.command_timeout:g}s: applying '
                                                f'zero effort [{c["command_timeouts"]} timed-out steps]')
                 ctrl = self.bridge.zero_ctrl
+                self.uncommanded += 1
+            self.held_fresh = False
             self.step_and_publish(ctrl)
             self.rt_steps.append(time.monotonic())
             if self.bridge.done and not self.auto_reset:
@@ -599,10 +699,14 @@ class SimBridgeNode(Node):
                     paused=int(self.paused), held_for_consumer=int(self.hold_since is not None),
                     ack_hold_s=round(self.ack_hold_s, 3), consumers=len(self.flow.consumers),
                     consumer_behind=self.flow.behind(self.bridge.index, time.monotonic()), realtime_factor=self.rtf, realtime_factor_total=self.rtf_total,
+                    commander=self.gate.node_of(self.gate.commander) if self.gate.commander else '',
+                    command_publishers=len(self.gate.publishers), publisher_identity=int(self.commands.identifies),
+                    waiting_for_commander=int(self.rt_waiting),
                     tick_late_p50_ms=float(np.percentile(late, 50) * 1e3),
                     tick_late_max_ms=float(late.max() * 1e3))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in vals.items()]
-        if any(self.bridge.counters[r] for r in ('wrong_length', 'non_finite', 'absurd_magnitude', 'empty')):
+        if any(self.bridge.counters[r] for r in ('wrong_length', 'non_finite', 'absurd_magnitude', 'empty',
+                                                 'other_commander')) or self.gate.ambiguous(self.commands.identifies):
             st.level = DiagnosticStatus.WARN
         msg = DiagnosticArray(status=[st])
         msg.header.stamp.sec, msg.header.stamp.nanosec = self.bridge.stamp
@@ -673,7 +777,8 @@ def spin_lockstep(node, executor, stop=(), also=(), slow_period=0.02):
     (services, timers: republish, diagnostics) when idle and at least every `slow_period` seconds.
     `also`: hot subscriptions of other nodes in this process (sim_policy composes the policy this way).
     """
-    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True), (node.sub_ack, node.on_ack), *also],
+    spin(node, executor, 'waitset', [(node.sub_cmd, node.on_command, True, node.commands.take),
+                                     (node.sub_ack, node.on_ack), *also],
          stop, slow_period,
          slow_period)
 

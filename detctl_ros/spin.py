@@ -89,7 +89,8 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
     """Run until the context shuts down or `stop` (a list) is non-empty.
 
     hot: [(subscription, callback)] or [(subscription, callback, True)] served directly by the 'waitset'
-    loop; with True the callback gets (msg, message_info) instead of msg. The subscriptions may belong to
+    loop; with True the callback gets (msg, message_info) instead of msg; a fourth element, a function,
+    takes the message instead of rclpy (returning (msg, info) or None). The subscriptions may belong to
     several nodes of one context (sim_policy composes the bridge and the policy this way). Ignored by the
     other kinds, whose executor serves every entity itself, and where waitset_support() says no (the
     subscriptions' own callbacks then get the messages from the executor).
@@ -105,7 +106,7 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
             executor.spin_once(timeout_sec=0.1)
         return
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    hot = [(h[0], h[1], len(h) > 2 and bool(h[2])) for h in hot]
+    hot = [(h[0], h[1], len(h) > 2 and bool(h[2]), h[3] if len(h) > 3 else None) for h in hot]
     wait_set = _rclpy.WaitSet(len(hot), 0, 0, 0, 0, 0, ctx.handle)
     timeout_ns = int(idle_s * 1e9)
     next_turn = 0.0
@@ -114,16 +115,16 @@ def spin(node, executor, kind, hot, stop, idle_s=0.02, busy_s=0.1):
             got = []
             with contextlib.ExitStack() as held:
                 held.enter_context(ctx.handle)
-                for sub, _, _ in hot:
+                for sub, *_ in hot:
                     held.enter_context(sub.handle)
                 wait_set.clear_entities()
-                for sub, _, _ in hot:
+                for sub, *_ in hot:
                     wait_set.add_subscription(sub.handle)
                 wait_set.wait(timeout_ns)
                 ready = wait_set.get_ready_entities('subscription')
-                for sub, cb, with_info in hot:
+                for sub, cb, with_info, take in hot:
                     if sub.handle.pointer in ready:
-                        m = sub.handle.take_message(sub.msg_type, sub.raw)
+                        m = take() if take else sub.handle.take_message(sub.msg_type, sub.raw)
                         if m is not None:
                             got.append((cb, m if with_info else m[:1]))
             for cb, args in got:

@@ -19,6 +19,9 @@ from policy_node_harness import SEC, Probe, Proc, announce_publisher, ckpt_for
 
 torch.set_num_threads(1)
 WATCHDOG, PERIOD = 1.0, 0.05
+# The probe plays a robot, towards which the node soft-starts by default (efforts ramp from zero over ramp_s);
+# these tests check the actor's exact bytes, so no ramp (test_safety_topics.py tests the ramp)
+EXACT = {'soft_start': 'never'}
 
 
 @pytest.fixture(scope='module')
@@ -45,7 +48,7 @@ def reference(ckpt):
 @pytest.fixture(scope='module')
 def served(ckpt, tmp_path_factory):
     logs = str(tmp_path_factory.mktemp('logs'))
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': WATCHDOG, 'watchdog_period': PERIOD,
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'watchdog_timeout': WATCHDOG, 'watchdog_period': PERIOD,
                                 'diagnostics_period': 0.25, 'log_throttle': 0.2}, logs)
     probe = Probe()
     probe.wait_for_node()
@@ -59,7 +62,7 @@ def test_bad_checkpoint_at_start_exits_with_a_clear_error(tmp_path):
     bad = tmp_path / 'not-a-checkpoint'
     bad.mkdir()
     (bad / 'manifest.json').write_text('{"format": "something else"}')
-    proc = Proc('policy_node', {'checkpoint': str(bad)}, str(tmp_path))
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': str(bad)}, str(tmp_path))
     assert proc.p.wait(60) == 2
     assert 'configure failed' in proc.text() and 'not a detctl-checkpoint manifest' in proc.text()
 
@@ -189,8 +192,8 @@ def test_same_bytes_in_other_processes_and_onnx_within_tolerance(served, referen
     from policies.export import export_onnx
     export_onnx(ckpt, os.path.join(ckpt, 'actor.onnx'))
     r = reference
-    twin = Proc('policy_node', {'checkpoint': ckpt}, str(tmp_path), name='twin', ros_args=['-r', '__ns:=/twin'])
-    onnx = Proc('policy_node', {'checkpoint': ckpt, 'backend': 'onnx'}, str(tmp_path), name='onnx',
+    twin = Proc('policy_node', {**EXACT, 'checkpoint': ckpt}, str(tmp_path), name='twin', ros_args=['-r', '__ns:=/twin'])
+    onnx = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'backend': 'onnx'}, str(tmp_path), name='onnx',
                 ros_args=['-r', '__ns:=/onnx'])
     try:
         for ns, proc in (('/twin/', twin), ('/onnx/', onnx)):
@@ -218,7 +221,7 @@ def test_explore_mode_seeded_noise_and_follows_announcements(served, reference, 
     from detctl_ros.policy_logic import EffortMapper, ExplorationNoise
     r = reference
     spec = r['actor'].manifest['action_spec']
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'mode': 'explore', 'explore_sigma': 0.3, 'explore_seed': 5,
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'mode': 'explore', 'explore_sigma': 0.3, 'explore_seed': 5,
                                 'follow_topic': '/pn_test/new_policy', 'diagnostics_period': 0.25},
                 str(tmp_path), name='explore', ros_args=['-r', '__ns:=/explore'])
     probe = Probe('probe_explore', node='/explore/policy_node', ns='/explore/')
@@ -255,7 +258,7 @@ def test_explore_without_checkpoint_serves_the_first_announcement_after_a_unifor
     from detctl_ros.policy_logic import EffortMapper, ExplorationNoise
     r = reference
     spec = r['actor'].manifest['action_spec']
-    proc = Proc('policy_node', {'mode': 'explore', 'explore_sigma': 0.2, 'explore_seed': 9, 'explore_warmup_steps': 2,
+    proc = Proc('policy_node', {**EXACT, 'mode': 'explore', 'explore_sigma': 0.2, 'explore_seed': 9, 'explore_warmup_steps': 2,
                                 'follow_topic': '/pn_test0/new_policy', 'diagnostics_period': 0.25,
                                 'log_throttle': 0.2}, str(tmp_path), name='explore0', ros_args=['-r', '__ns:=/explore0'])
     probe = Probe('probe_explore0', node='/explore0/policy_node', ns='/explore0/')
@@ -285,7 +288,7 @@ def test_explore_without_checkpoint_serves_the_first_announcement_after_a_unifor
 
 
 def test_unknown_mode_fails_configure_with_a_clear_error(ckpt, tmp_path):
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'mode': 'lockstep'}, str(tmp_path))
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'mode': 'lockstep'}, str(tmp_path))
     assert proc.p.wait(60) == 2
     assert "mode must be 'deterministic' or 'explore', got 'lockstep'" in proc.text()
 
@@ -310,7 +313,7 @@ def test_a_lockstep_sim_gets_no_watchdog_zero_and_a_restarted_one_is_served_from
     from std_msgs.msg import String
     from detctl_ros.policy_node import ANNOUNCE_QOS
     r = reference
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': 0.3, 'watchdog_period': 0.05,
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'watchdog_timeout': 0.3, 'watchdog_period': 0.05,
                                 'diagnostics_period': 0.25}, str(tmp_path))
     probe = Probe('probe_lockstep')
     spec = probe.node.create_publisher(String, 'env_spec', ANNOUNCE_QOS)
@@ -338,7 +341,7 @@ def test_no_answer_while_nobody_subscribes_and_the_stamp_is_answered_once_someon
     from std_msgs.msg import Float64MultiArray
     from policy_node_harness import QOS
     r = reference
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'watchdog_timeout': 0.0, 'diagnostics_period': 0.25},
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'watchdog_timeout': 0.0, 'diagnostics_period': 0.25},
                 str(tmp_path), ros_args=['-r', 'effort_controller/commands:=/nowhere'])
     probe = Probe('probe_unmatched')
     try:
@@ -369,9 +372,9 @@ def test_an_actor_needing_observation_extras_on_a_robot_without_them_gets_zero_n
     from nav_msgs.msg import Odometry
     from sim_bridge import spec as S
     hum = ckpt_for(tmp_path_factory, 'Humanoid-v5')
-    refused = Proc('policy_node', {'checkpoint': hum, 'observation_extras': False}, str(tmp_path), name='refused')
+    refused = Proc('policy_node', {**EXACT, 'checkpoint': hum, 'observation_extras': False}, str(tmp_path), name='refused')
     assert refused.p.wait(60) == 2 and 'not observable on joint_states/odom' in refused.text(), refused.text()
-    proc = Proc('policy_node', {'checkpoint': hum, 'watchdog_timeout': 0.5, 'diagnostics_period': 0.25},
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': hum, 'watchdog_timeout': 0.5, 'diagnostics_period': 0.25},
                 str(tmp_path))
     probe = Probe()
     try:
@@ -409,7 +412,7 @@ def test_states_wait_for_a_matched_env_spec_so_the_first_commands_use_the_simula
     from detctl_ros.policy_node import ANNOUNCE_QOS
     r = reference
     ns = '/specwait'
-    proc = Proc('policy_node', {'checkpoint': ckpt, 'diagnostics_period': 0.25, 'watchdog_timeout': 0.0},
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'diagnostics_period': 0.25, 'watchdog_timeout': 0.0},
                 str(tmp_path), ros_args=['-r', '__ns:=' + ns])
     probe = Probe('probe_specwait', node=ns + '/policy_node', ns=ns + '/')
     spec = probe.node.create_publisher(String, ns + '/env_spec', ANNOUNCE_QOS)  # matched, nothing sent yet
@@ -442,7 +445,7 @@ def test_package_uri_checkpoints_at_configure_and_on_hot_reload(ckpt, reference,
     amap = ActionMap(shipped.manifest['action_spec'])
     obs = np.concatenate([r['pos'][1:], r['vel']])  # Hopper-v5's observation of the reference state
     want = np.clip(amap.ctrl_to_effort(shipped.act(obs)), amap.effort_lo, amap.effort_hi)
-    proc = Proc('policy_node', {'checkpoint': 'package://detctl_ros/actors/Hopper-v5', 'diagnostics_period': 0.25},
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': 'package://detctl_ros/actors/Hopper-v5', 'diagnostics_period': 0.25},
                 str(tmp_path))
     probe = Probe('probe_package_uri')
     try:
