@@ -4,7 +4,9 @@ hosts (network namespaces, test/netns.py) and on loopback, with the trainer's up
 Each case: one trainer (TD3 64-64, batch 128, utd 1, no pacing: live-robot settings) and N sim_bridge +
 policy_node (explore) pairs, the bridges flow-controlled by the trainer (transitions_window). netns: the
 trainer on host c, the bridges alternately on hosts a and b, every transition over the virtual link;
-loopback: the same processes in this namespace (LOCALHOST discovery). A probe (test/fleet_probe.py, on
+loopback: the same processes in this namespace (LOCALHOST discovery), with Fast DDS's default transports
+(shared memory between processes: not what two hosts have) or, loopback-udp, UDPv4 only (what the netns
+case uses on every host, so the difference to it is the link and the bridge device). A probe (test/fleet_probe.py, on
 host c or here) records /diagnostics. After a warm-up (every source flowing, learning started) it counts
 over --seconds: transitions received by the trainer, updates, the trainer's CPU; then it stops the
 explorers (the lockstep bridges stop stepping) and compares each bridge's own transition count with what
@@ -33,6 +35,7 @@ from bench_trainer_ingest import cpu_seconds  # noqa: E402
 
 SETS = ['hidden=[64,64]', 'batch_size=128', 'learning_starts=1000', 'actor_lr=0.001', 'critic_lr=0.001']
 PROBE = [sys.executable, os.path.join(REPO, 'test', 'fleet_probe.py')]
+MODES = ('netns', 'loopback-udp', 'loopback')
 
 
 class Placement:
@@ -50,7 +53,9 @@ class Placement:
             self.hosts = netns.Hosts(('a', 'b', 'c'), label='bench')
 
     def prefix(self, host):
-        return self.hosts.prefix(host) if self.hosts else []
+        if self.hosts:
+            return self.hosts.prefix(host)
+        return ['env', 'FASTDDS_BUILTIN_TRANSPORTS=UDPv4'] if self.mode == 'loopback-udp' else []
 
     def start(self, host, factory, *args, **kw):
         p = factory(*args, prefix=self.prefix(host), **kw)
@@ -89,7 +94,7 @@ def run_case(mode, n, seconds, workdir):
             explorers.append(place.start(host, explorer, case_dir, latest, ns=s, seed=i))
         tr = lambda key, src=None: watch.value(trainer_status(src), key, default=-1)  # noqa: E731
         if not until(lambda: tr('updates') > 200 and all(tr('received', s) > 0 for s in sources), 300, place.procs):
-            raise RuntimeError('no steady state in 300 s; see %s' % case_dir)
+            raise RuntimeError('no steady state in 300 s; logs in %s' % case_dir)
         r0, u0, c0, t0 = sum(tr('received', s) for s in sources), tr('updates'), cpu_seconds(t.p.pid), time.monotonic()
         time.sleep(seconds)
         r1, u1, c1, dt = sum(tr('received', s) for s in sources), tr('updates'), cpu_seconds(t.p.pid), \
@@ -117,19 +122,19 @@ def markdown(results, command, when):
     lines = ['# Fleet throughput: transitions/s into one trainer', '',
              'Measured %s on %s (%d CPUs, shared with other jobs), `%s`. InvertedPendulum-v5, TD3 64-64 batch 128 at '
              'utd 1, lockstep bridges flow-controlled by the trainer; %g s windows after warm-up. netns: trainer on '
-             'host c, bridges alternately on hosts a and b (network namespaces on a virtual bridge, UDPv4); '
-             'loopback: the same processes in one namespace.' % (
+             'host c, bridges alternately on hosts a and b (network namespaces on a virtual bridge, UDPv4 only); '
+             'loopback: the same processes in one namespace (Fast DDS default transports: shared memory between '
+             'processes); loopback-udp: in one namespace, UDPv4 only.' % (
                  when, platform.processor() or platform.machine(), os.cpu_count(), command, seconds), '',
-             '| bridges | netns transitions/s | updates/s | trainer CPU % | lost | load | loopback '
-             'transitions/s | updates/s | trainer CPU % | lost | load |',
-             '|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+             '| bridges | placement | transitions/s | updates/s | trainer CPU % | lost | load |',
+             '|---:|---|---:|---:|---:|---:|---:|']
     for n in sorted({r['bridges'] for r in results}):
-        cells = [str(n)]
-        for mode in ('netns', 'loopback'):
+        for mode in MODES:
             r = rows.get((mode, n))
-            cells += ([str(r['transitions_per_s']), str(r['updates_per_s']), str(r['trainer_cpu_percent']),
-                       str(r['lost']), str(r['load_avg_1min'])] if r else ['-'] * 5)
-        lines.append('| ' + ' | '.join(cells) + ' |')
+            if r:
+                lines.append('| %d | %s | %s | %s | %s | %s | %s |' % (
+                    n, mode, r['transitions_per_s'], r['updates_per_s'], r['trainer_cpu_percent'], r['lost'],
+                    r['load_avg_1min']))
     lines += ['', '(load: the 1-minute load average at the end of the case; other jobs share the machine.)']
     return '\n'.join(lines) + '\n'
 
@@ -137,7 +142,7 @@ def markdown(results, command, when):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--bridges', type=int, nargs='+', default=[1, 2, 4, 8])
-    ap.add_argument('--modes', nargs='+', default=['netns', 'loopback'], choices=['netns', 'loopback'])
+    ap.add_argument('--modes', nargs='+', default=list(MODES), choices=MODES)
     ap.add_argument('--seconds', type=float, default=20.0, help='measurement window per case')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--markdown', help='write the table here (the explanation is added by hand)')
@@ -153,14 +158,12 @@ def main():
     isolate_dds()  # loopback cases: LOCALHOST and our own domain; the namespaces get that domain too
     workdir = tempfile.mkdtemp(prefix='bench_fleet_')
     results = []
-    try:
-        for n in args.bridges:
-            for mode in args.modes:
-                r = run_case(mode, n, args.seconds, workdir)
-                print(json.dumps(r), flush=True)
-                results.append(r)
-    finally:
-        shutil.rmtree(workdir, ignore_errors=True)
+    for n in args.bridges:
+        for mode in args.modes:
+            r = run_case(mode, n, args.seconds, workdir)  # a failure leaves workdir (the logs) behind
+            print(json.dumps(r), flush=True)
+            results.append(r)
+    shutil.rmtree(workdir, ignore_errors=True)
     if args.json:
         with open(args.json, 'w') as f:
             json.dump({'domain': os.environ['ROS_DOMAIN_ID'], 'cpus': os.cpu_count(), 'command': command,

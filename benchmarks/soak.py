@@ -127,7 +127,7 @@ def soak(args, workdir):
                 continue
             obs.fresh.clear()
             steps = obs.get(b_name, 'steps', default=0)
-            if steps >= next_sample:
+            if steps and (steps >= next_sample or steps >= args.steps):  # from the first step on, and the end
                 samples.append({'t': round(time.monotonic() - t_start, 2), 'steps': steps,
                                 'rss_bridge_mb': rss_mb(bridge.pid), 'rss_policy_mb': rss_mb(policy.pid),
                                 'latency_p99_us': obs.get(p_name, 'latency_p99_us', float),
@@ -176,9 +176,10 @@ def summarise(samples, counters, args):
         'rss_policy_mb_first_last': [round(tail[0]['rss_policy_mb'], 1), round(samples[-1]['rss_policy_mb'], 1)],
         'rss_bridge_growth_mb_per_1e5': growth('rss_bridge_mb'),
         'rss_policy_growth_mb_per_1e5': growth('rss_policy_mb'),
-        'latency_p99_us_first_last': [round(float(np.median([s['latency_p99_us'] for s in part])), 1)
+        # the median of policy_node's p99 (each over its last 4096 commands) at the samples of that part
+        'latency_p99_us_first_last': [round(float(np.nanmedian([s['latency_p99_us'] for s in part])), 1)
                                       for part in (first, last)],
-        'latency_p50_us_first_last': [round(float(np.median([s['latency_p50_us'] for s in part])), 1)
+        'latency_p50_us_first_last': [round(float(np.nanmedian([s['latency_p50_us'] for s in part])), 1)
                                       for part in (first, last)],
         'steps_per_s_first_last': [round(rate(first), 1), round(rate(last), 1)],
         'counters': counters,

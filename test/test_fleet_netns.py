@@ -108,9 +108,6 @@ class Fleet:
     def br(self, src, key, default=-1):
         return self.watch.value(bridge_status(src), key, default=default)
 
-    def received(self):
-        return {s: self.tr('received', s) for s in SOURCES}
-
     def next_persist(self, timeout=60):
         n = self.tr('persists')
         assert until(lambda: self.tr('persists') > n, timeout, self.procs()), self.dump()
@@ -302,6 +299,9 @@ def test_kill9_of_the_trainer_fleet_waits_restart_resumes_nothing_twice(fleet):
         fleet.tr('received', s) > max(base[s], state0['sources'][s]['received']) for s in SOURCES), 120,
         fleet.procs()), fleet.dump()
     recover = time.monotonic() - restart
+    # long before the dead trainer's last acknowledgement expires (ACK_TIMEOUT): the restarted one, acknowledging
+    # under the same identity (its run_dir), took its place at once
+    assert time.monotonic() - killed < ACK_TIMEOUT - 5, (recover, fleet.dump())
     state, keys = fleet.next_persist()
     # replay = the persisted replay (the last persist before the kill), then what came after, nothing twice
     assert persisted == state0['inserted'] and keys[:persisted] == keys0, (persisted, state0['inserted'])
