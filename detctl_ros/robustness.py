@@ -15,6 +15,8 @@ import sys
 import time
 
 NAMESPACE = '/robustness'
+# the bridge's /diagnostics values a realtime row quotes (with any nonzero stale/burst refusal count)
+REPORTED_COUNTERS = ('steps', 'commands_received', 'period_overruns', 'steps_dropped')
 
 
 def add_parser(sub):
@@ -93,11 +95,14 @@ def _add_realtime_rows(result, args, env_id, kwargs, dt, busy, log):
         nominal = result['rows'][0]['mean']
         for n in busy:
             load = os.getloadavg()[0]
-            eps = realtime_episodes(args.checkpoint, env_id, kwargs, args.episodes, args.seed, n)
+            eps, counters = realtime_episodes(args.checkpoint, env_id, kwargs, args.episodes, args.seed, n)
             factor = sum(e['length'] for e in eps) * dt / sum(e['wall_s'] for e in eps)
-            # the machine's own load decides these rows as much as the busy loops do: say what it was
-            note = 'realtime factor %.2f, load average %.1f before, %.1f after on %d cores' % (
-                factor, load, os.getloadavg()[0], os.cpu_count())
+            # the machine's own load decides these rows as much as the busy loops do: say what it was, and
+            # how many commands the bridge refused or missed (a late command is not applied)
+            note = 'realtime factor %.2f, load average %.1f before, %.1f after on %d cores; lengths %s%s' % (
+                factor, load, os.getloadavg()[0], os.cpu_count(), '/'.join(str(e['length']) for e in eps),
+                ''.join('; %s %s' % (k, v) for k, v in counters.items()
+                        if k in REPORTED_COUNTERS or ('stale' in k or 'burst' in k) and v not in ('0', '0.0')))
             result['rows'].append(robustness.row('realtime, %d busy cores' % n, [e['return'] for e in eps],
                                                  nominal, note))
             log(robustness.format_row(result['rows'][-1]) + '  (%s)' % note)
@@ -120,10 +125,11 @@ def _start(module, params, log_dir):
 
 
 def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores, timeout=None, bridge_params=None):
-    """The `episodes` summaries (dicts) of `episodes` realtime episodes of the actor served over topics
-    (`bridge_params`: more sim_bridge parameters, e.g. a slower control_period)."""
+    """([episode summary dict, ...], the bridge's last /diagnostics values) of `episodes` realtime episodes of
+    the actor served over topics (`bridge_params`: more sim_bridge parameters, e.g. a slower control_period)."""
     import tempfile
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from lifecycle_msgs.srv import GetState
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
@@ -137,6 +143,13 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
     got = []
     node.create_subscription(String, NAMESPACE + '/episodes', lambda m: got.append(json.loads(m.data)),
                              QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    counters = {}
+
+    def on_diagnostics(msg):
+        for st in msg.status:
+            if st.name == NAMESPACE + '/sim_bridge':
+                counters.update({kv.key: kv.value for kv in st.values})
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
 
     def spin_until(cond, seconds, what):
         end = time.monotonic() + seconds
@@ -188,6 +201,7 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
             raise RuntimeError('sim_bridge refused to resume (log in %s)' % log_dir)
         spin_until(lambda: len(got) >= episodes, timeout or 120 + 10 * 60 * episodes,
                    '%d episodes' % episodes)
+        spin_for(1.5)   # the bridge's next diagnostics (1 s period) count the last episode's commands too
         keep_logs = False
     finally:
         for pr in procs:   # the policy first: it publishes zero effort on SIGINT
@@ -203,4 +217,4 @@ def realtime_episodes(checkpoint, env_id, env_kwargs, episodes, seed, busy_cores
         rclpy.try_shutdown()   # a Ctrl-C has shut the context down already
         if not keep_logs:
             shutil.rmtree(log_dir, ignore_errors=True)
-    return got[:episodes]
+    return got[:episodes], counters

@@ -69,8 +69,9 @@ def test_realtime_row_over_topics_is_driven_by_the_policy_from_the_first_step():
     `detctl robustness --realtime`'s."""
     from detctl_ros.robustness import realtime_episodes
     want = evaluate(load_actor(HOPPER), make_env('Hopper-v5'), 1, seed=0, max_steps=200)[0]   # 581
-    eps = realtime_episodes(HOPPER, 'Hopper-v5', {}, 1, 0, busy_cores=0, timeout=120,
-                            bridge_params={'control_period': 0.05, 'max_episode_steps': 200})
+    eps, counters = realtime_episodes(HOPPER, 'Hopper-v5', {}, 1, 0, busy_cores=0, timeout=120,
+                                      bridge_params={'control_period': 0.05, 'max_episode_steps': 200})
+    assert int(counters['steps']) >= 200 and int(counters['commands_received']) >= 190, counters
     assert len(eps) == 1 and eps[0]['seed'] == 0 and eps[0]['episode'] == 0
     assert eps[0]['length'] == 200 and eps[0]['truncated'], eps
     assert eps[0]['return'] > 0.8 * want, (eps, want)
@@ -89,3 +90,13 @@ def test_cli_refuses_a_discrete_action_checkpoint(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert 'discrete actions' in err and '\n' not in err
     assert not (tmp_path / 'out').exists()
+
+
+def test_cli_realtime_row_is_written_with_its_note(tmp_path, capsys):
+    assert detctl(['robustness', HOPPER, '--episodes', '1', '--realtime', '--busy-cores', '1',
+                   '--out', str(tmp_path)]) == 0
+    rows = robustness.read_csv(str(tmp_path / 'Hopper-v5.csv'))
+    assert [r['perturbation'] for r in rows][-1] == 'realtime, 1 busy cores'
+    note = rows[-1]['note']
+    assert 'realtime factor' in note and 'load average' in note and 'commands_received' in note, note
+    assert len(rows[-1]['returns']) == 1
