@@ -95,10 +95,13 @@ def run_case(mode, n, seconds, workdir):
         tr = lambda key, src=None: watch.value(trainer_status(src), key, default=-1)  # noqa: E731
         if not until(lambda: tr('updates') > 200 and all(tr('received', s) > 0 for s in sources), 300, place.procs):
             raise RuntimeError('no steady state in 300 s; logs in %s' % case_dir)
+        held = lambda: sum(watch.value(bridge_status(s), 'ack_hold_s', float, 0.0) for s in sources)  # noqa: E731
         r0, u0, c0, t0 = sum(tr('received', s) for s in sources), tr('updates'), cpu_seconds(t.p.pid), time.monotonic()
+        h0 = held()
         time.sleep(seconds)
         r1, u1, c1, dt = sum(tr('received', s) for s in sources), tr('updates'), cpu_seconds(t.p.pid), \
             time.monotonic() - t0
+        h1 = held()
         per = {s: watch.value(trainer_status(s), 'transitions_per_s', float) for s in sources}
         for e in explorers:
             e.stop()
@@ -111,6 +114,8 @@ def run_case(mode, n, seconds, workdir):
         return {'mode': mode, 'bridges': n, 'seconds': round(dt, 1), 'transitions_per_s': round((r1 - r0) / dt, 1),
                 'updates_per_s': round((u1 - u0) / dt, 1), 'trainer_cpu_percent': round(100 * (c1 - c0) / dt, 1),
                 'lost': sum(lost.values()), 'per_bridge_per_s_last': per,
+                # the share of the window the bridges stood still waiting for the trainer (flow control)
+                'bridges_held_percent': round(100 * (h1 - h0) / (n * dt), 1),
                 'load_avg_1min': round(os.getloadavg()[0], 2)}
     finally:
         place.close()
@@ -126,16 +131,17 @@ def markdown(results, command, when):
              'loopback: the same processes in one namespace (Fast DDS default transports: shared memory between '
              'processes); loopback-udp: in one namespace, UDPv4 only.' % (
                  when, platform.processor() or platform.machine(), os.cpu_count(), command, seconds), '',
-             '| bridges | placement | transitions/s | updates/s | trainer CPU % | lost | load |',
-             '|---:|---|---:|---:|---:|---:|---:|']
+             '| bridges | placement | transitions/s | updates/s | trainer CPU % | bridges held % | lost | load |',
+             '|---:|---|---:|---:|---:|---:|---:|---:|']
     for n in sorted({r['bridges'] for r in results}):
         for mode in MODES:
             r = rows.get((mode, n))
             if r:
-                lines.append('| %d | %s | %s | %s | %s | %s | %s |' % (
-                    n, mode, r['transitions_per_s'], r['updates_per_s'], r['trainer_cpu_percent'], r['lost'],
-                    r['load_avg_1min']))
-    lines += ['', '(load: the 1-minute load average at the end of the case; other jobs share the machine.)']
+                lines.append('| %d | %s | %s | %s | %s | %s | %s | %s |' % (
+                    n, mode, r['transitions_per_s'], r['updates_per_s'], r['trainer_cpu_percent'],
+                    r.get('bridges_held_percent', '-'), r['lost'], r['load_avg_1min']))
+    lines += ['', '(bridges held %: the share of the window the bridges stood waiting for the trainer (flow control); '
+              'load: the 1-minute load average at the end of the case; other jobs share the machine.)']
     return '\n'.join(lines) + '\n'
 
 
