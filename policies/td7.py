@@ -32,6 +32,7 @@ from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.config import check_config, option
 from policies.cpu import flush_denormals, set_training_threads
+from policies.ddpg import FAST_PATHS, resolve_fast_path
 from policies.envs import env_spec_for, make_env
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
@@ -72,6 +73,9 @@ class TD7Config:
     actor_lr: float = option(3e-4, 'Adam learning rate of the actor')
     critic_hidden: int = option(256, 'hidden width of each critic')
     critic_lr: float = option(3e-4, 'Adam learning rate of the critics')
+    fast_path: str = option('auto', 'update implementation (policies/td7_fast.py): auto = bf16 on AMX CPUs for '
+                                    '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
+                            choices=FAST_PATHS)
     # LAP
     lap_alpha: float = option(0.4, 'priority exponent alpha')
     lap_min_priority: float = option(1.0, 'priority floor; also the Huber loss knee')
@@ -179,6 +183,12 @@ class TD7:
         self.last = {}
         # numpy forward of the live policy for exploration (views of the parameters, updated in place)
         self.explorer = DeterministicActor(self.current_policy)
+        hidden = [hp.actor_hidden, hp.critic_hidden] + ([hp.enc_hidden, hp.zs_dim] if hp.sale else [])
+        self.fast_path = resolve_fast_path(hp.fast_path, hidden)
+        self.fast = None
+        if self.fast_path != 'off':   # the same update, hand-fused; the parameters stay where they are
+            from policies.td7_fast import TD7FastUpdate
+            self.fast = TD7FastUpdate(self, self.fast_path)
 
     def served_policy(self):
         return self.checkpoint_policy if self.hp.policy_checkpoints else self.current_policy
@@ -189,6 +199,8 @@ class TD7:
     @flush_denormals()
     def train_step(self, buffer):
         """One TD7 update on a batch drawn from `buffer` (an LAPReplay; priorities written back)."""
+        if self.fast is not None:
+            return self.fast.train_step(buffer)
         hp = self.hp
         batch = buffer.sample(hp.batch_size)
         obs, act, rew, next_obs, done = (batch[k] for k in LAPReplay.FIELDS)
