@@ -69,11 +69,11 @@ class Placement:
             self.hosts.close()
 
 
-def run_case(mode, n, seconds, workdir):
+def run_case(mode, n, seconds, workdir, flood=False):
     from fleet_probe import Watched
     from node_process import NodeProcess, wait_until as until
     from trainer_harness import bridge, explorer, trainer, trainer_status, bridge_status
-    case_dir = os.path.join(workdir, '%s-%d' % (mode, n))
+    case_dir = os.path.join(workdir, '%s-%d%s' % (mode, n, '-flood' if flood else ''))
     os.makedirs(case_dir)
     sources = ['/b%d' % i for i in range(n)]
     place = Placement(mode)
@@ -83,10 +83,12 @@ def run_case(mode, n, seconds, workdir):
                                                     prefix))
         run_dir = os.path.join(case_dir, 'run')
         t = place.start('c', trainer, case_dir, run_dir, sources=sources, sets=SETS, checkpoint_every=1000,
-                        persist_period=0.0, diagnostics_period=1.0)
+                        persist_period=0.0, diagnostics_period=1.0, **({'learning_starts': 10 ** 9} if flood else {}))
         latest = os.path.join(run_dir, 'checkpoints', 'latest')
         if not until(lambda: os.path.exists(os.path.join(latest, 'manifest.json')), 180, [t]):
             raise RuntimeError('the trainer wrote no actor; see %s' % t.log_path)
+        if flood:
+            return flood_case(place, mode, sources, seconds, case_dir, watch, t)
         explorers = []
         for i, s in enumerate(sources):
             host = 'ab'[i % 2]
@@ -121,8 +123,39 @@ def run_case(mode, n, seconds, workdir):
         place.close()
 
 
+def flood_case(place, mode, sources, seconds, case_dir, watch, t):
+    """The ingest ceiling without sims: one flooder per host publishes its half of the sources flat out."""
+    from node_process import NodeProcess, wait_until as until
+    from trainer_harness import trainer_status
+    flooders = []
+    for k, host in enumerate('ab'):
+        mine = sources[k::2]
+        if mine:
+            out = os.path.join(case_dir, 'sent-%s.json' % host)
+            flooders.append((out, len(mine), place.start(host, lambda prefix: NodeProcess(
+                PROBE + ['flood', '--sources', *mine, '--seconds', str(seconds), '--out', out], case_dir,
+                'flood-' + host, prefix))))
+    c0, t0 = cpu_seconds(t.p.pid), time.monotonic()
+    until(lambda: all(not p.alive() for _, _, p in flooders), seconds + 90)
+    c1, dt = cpu_seconds(t.p.pid), time.monotonic() - t0
+    sent = 0
+    for out, k, _ in flooders:
+        with open(out) as f:
+            sent += json.load(f)['sent_per_source'] * k
+    received = lambda: sum(watch.value(trainer_status(s), 'received', default=0) for s in sources)  # noqa: E731
+    last = -1
+    while received() != last:  # until the trainer took in what is still on its way
+        last = received()
+        time.sleep(3.0)
+    got = received()
+    return {'mode': mode, 'bridges': len(sources), 'flood': True, 'seconds': seconds, 'offered_per_s': round(
+        sent / seconds, 1), 'transitions_per_s': round(got / seconds, 1), 'lost': sent - got, 'updates_per_s': 0.0,
+        'trainer_cpu_percent': round(100 * (c1 - c0) / dt, 1), 'load_avg_1min': round(os.getloadavg()[0], 2)}
+
+
 def markdown(results, command, when):
-    rows = {(r['mode'], r['bridges']): r for r in results}
+    loops = {(r['mode'], r['bridges']): r for r in results if not r.get('flood')}
+    floods = {(r['mode'], r['bridges']): r for r in results if r.get('flood')}
     seconds = max(r['seconds'] for r in results)
     lines = ['# Fleet throughput: transitions/s into one trainer', '',
              'Measured %s on %s (%d CPUs, shared with other jobs), `%s`. InvertedPendulum-v5, TD3 64-64 batch 128 at '
@@ -130,18 +163,27 @@ def markdown(results, command, when):
              'host c, bridges alternately on hosts a and b (network namespaces on a virtual bridge, UDPv4 only); '
              'loopback: the same processes in one namespace (Fast DDS default transports: shared memory between '
              'processes); loopback-udp: in one namespace, UDPv4 only.' % (
-                 when, platform.processor() or platform.machine(), os.cpu_count(), command, seconds), '',
-             '| bridges | placement | transitions/s | updates/s | trainer CPU % | bridges held % | lost | load |',
-             '|---:|---|---:|---:|---:|---:|---:|---:|']
-    for n in sorted({r['bridges'] for r in results}):
-        for mode in MODES:
-            r = rows.get((mode, n))
-            if r:
-                lines.append('| %d | %s | %s | %s | %s | %s | %s | %s |' % (
-                    n, mode, r['transitions_per_s'], r['updates_per_s'], r['trainer_cpu_percent'],
-                    r.get('bridges_held_percent', '-'), r['lost'], r['load_avg_1min']))
-    lines += ['', '(bridges held %: the share of the window the bridges stood waiting for the trainer (flow control); '
-              'load: the 1-minute load average at the end of the case; other jobs share the machine.)']
+                 when, platform.processor() or platform.machine(), os.cpu_count(), command, seconds), '']
+    if loops:
+        lines += ['| bridges | placement | transitions/s | updates/s | trainer CPU % | bridges held % | lost | load |',
+                  '|---:|---|---:|---:|---:|---:|---:|---:|']
+        for n, mode in sorted({(n, m) for m, n in loops}, key=lambda k: (k[0], MODES.index(k[1]))):
+            r = loops[mode, n]
+            lines.append('| %d | %s | %s | %s | %s | %s | %s | %s |' % (
+                n, mode, r['transitions_per_s'], r['updates_per_s'], r['trainer_cpu_percent'],
+                r.get('bridges_held_percent', '-'), r['lost'], r['load_avg_1min']))
+        lines += ['', '(bridges held %: the share of the window the bridges stood waiting for the trainer (flow '
+                  'control); load: the 1-minute load average at the end of the case; other jobs share the machine.)']
+    if floods:
+        lines += ['', 'Ingest ceiling (`--flood`: no sims, no learning; one publisher process per host sends '
+                  'pre-packed transitions flat out, without flow control):', '',
+                  '| topics | placement | offered/s | received/s | lost | trainer CPU % | load |',
+                  '|---:|---|---:|---:|---:|---:|---:|']
+        for n, mode in sorted({(n, m) for m, n in floods}, key=lambda k: (k[0], MODES.index(k[1]))):
+            r = floods[mode, n]
+            lines.append('| %d | %s | %s | %s | %s | %s | %s |' % (
+                n, mode, r['offered_per_s'], r['transitions_per_s'], r['lost'], r['trainer_cpu_percent'],
+                r['load_avg_1min']))
     return '\n'.join(lines) + '\n'
 
 
@@ -150,15 +192,22 @@ def main():
     ap.add_argument('--bridges', type=int, nargs='+', default=[1, 2, 4, 8])
     ap.add_argument('--modes', nargs='+', default=list(MODES), choices=MODES)
     ap.add_argument('--seconds', type=float, default=20.0, help='measurement window per case')
+    ap.add_argument('--flood', action='store_true', help='synthetic publishers instead of bridge+explorer loops, '
+                    'no learning: the ingest ceiling of each placement')
     ap.add_argument('--json', help='write the results here')
     ap.add_argument('--markdown', help='write the table here (the explanation is added by hand)')
-    ap.add_argument('--from-json', help='only write --markdown from the results of an earlier --json run')
+    ap.add_argument('--from-json', nargs='+', help='only write --markdown from earlier --json runs')
     args = ap.parse_args()
     if args.from_json:
-        with open(args.from_json) as f:
-            done = json.load(f)
+        results, runs = [], []
+        for path in args.from_json:
+            with open(path) as f:
+                done = json.load(f)
+            results += done['results']
+            runs.append('`%s` (%s)' % (done.get('command', '?'), done.get('date', '?')))
         with open(args.markdown, 'w') as out:
-            out.write(markdown(done['results'], done.get('command', '?'), done.get('date', '?')))
+            out.write(markdown(results, '` and `'.join(r.split('` (')[0].strip('`') for r in runs),
+                               runs[0].rsplit('(', 1)[1].rstrip(')')))
         return
     command = ' '.join(['benchmarks/bench_fleet.py'] + sys.argv[1:])
     isolate_dds()  # loopback cases: LOCALHOST and our own domain; the namespaces get that domain too
@@ -166,7 +215,7 @@ def main():
     results = []
     for n in args.bridges:
         for mode in args.modes:
-            r = run_case(mode, n, args.seconds, workdir)  # a failure leaves workdir (the logs) behind
+            r = run_case(mode, n, args.seconds, workdir, args.flood)  # a failure leaves workdir (its logs)
             print(json.dumps(r), flush=True)
             results.append(r)
     shutil.rmtree(workdir, ignore_errors=True)

@@ -4,13 +4,16 @@ that writes what it hears to files the test (in the root namespace, with no DDS 
     fleet_probe.py talk --topic chatter --rate 20            # std_msgs/Int64 0, 1, 2, ... at 20 Hz
     fleet_probe.py listen --topic chatter --out heard.txt    # one line per message: monotonic time, value
     fleet_probe.py watch --out DIR --sources /env0 /env1     # /diagnostics, episodes, transitions
+    fleet_probe.py flood --sources /b0 /b1 --seconds 15 --out sent.json   # synthetic transitions, flat out
 
 watch writes DIR/diag.json (the newest values of every /diagnostics status by name, with the monotonic time
 heard as `_t`; replaced atomically every 0.2 s), DIR/episodes.jsonl (every source's episode summaries,
 with `source`) and DIR/transitions<source with / as ->.f64 (every transition message's data as float64,
 appended as received: one row per message, fixed width per env). CLOCK_MONOTONIC is one clock for all
 namespaces, so the test compares these times with its own. watch never acknowledges: it does not hold the
-bridges, and it reads with a reliable keep-all reader.
+bridges, and it reads with a reliable keep-all reader. flood publishes pre-packed InvertedPendulum transitions
+round robin on every source's `transitions` (the bridges' QoS) as fast as it can, once each has a reader, and
+writes how many it sent per source; like a bridge without flow control, it never waits for its reader.
 """
 import argparse
 import json
@@ -127,6 +130,30 @@ class Watched:
         return [e for e in eps if source is None or e['source'] == source]
 
 
+def flood(node, args):
+    import numpy as np
+    from std_msgs.msg import Float64MultiArray
+
+    from detctl_ros.transition_msg import make_transition_msg, pack_into
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1000)
+    pubs = [node.create_publisher(Float64MultiArray, s + '/transitions', qos) for s in args.sources]
+    end = time.monotonic() + 60
+    while not all(p.get_subscription_count() for p in pubs) and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    rng = np.random.default_rng(0)
+    msg = make_transition_msg(4, 1)
+    pack_into(msg, rng.normal(size=4), [0.5], 1.0, rng.normal(size=4), False, False, 0, 0, 0, 0, 1)
+    sent, t0 = 0, time.monotonic()
+    while time.monotonic() - t0 < args.seconds:
+        msg.data[-3] = float(sent)  # the index: the trainer counts what it did not receive as missing
+        for p in pubs:
+            p.publish(msg)
+        sent += 1
+    with open(args.out, 'w') as f:
+        json.dump({'sent_per_source': sent, 'seconds': time.monotonic() - t0}, f)
+    return True  # done: no spinning after it
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     sub = ap.add_subparsers(dest='mode', required=True)
@@ -139,13 +166,17 @@ def main():
     w = sub.add_parser('watch')
     w.add_argument('--out', required=True)
     w.add_argument('--sources', nargs='*', default=[])
+    fl = sub.add_parser('flood')
+    fl.add_argument('--sources', nargs='+', required=True)
+    fl.add_argument('--seconds', type=float, default=15.0)
+    fl.add_argument('--out', required=True)
     args = ap.parse_args()
     from detctl_ros.spin import init_with_stop_flag
     stop = init_with_stop_flag()
     node = rclpy.create_node('fleet_probe_%s_%d' % (args.mode, os.getpid()))
-    {'talk': talk, 'listen': listen, 'watch': watch}[args.mode](node, args)
+    done = {'talk': talk, 'listen': listen, 'watch': watch, 'flood': flood}[args.mode](node, args)
     try:
-        while rclpy.ok() and not stop:
+        while rclpy.ok() and not stop and not done:
             rclpy.spin_once(node, timeout_sec=0.1)
     finally:
         node.destroy_node()
