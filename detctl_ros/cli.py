@@ -8,7 +8,8 @@ import time
 
 def _add_train(sub):
     p = sub.add_parser('train', help='train an agent offline')
-    p.add_argument('--algo', required=True, help='ddpg, td3, dqn, ddqn, dueling, dddqn, a3c')
+    from policies.registry import ALGOS
+    p.add_argument('--algo', required=True, choices=sorted(ALGOS), metavar='ALGO', help=', '.join(ALGOS))
     p.add_argument('--env', help='Gymnasium env id, e.g. Hopper-v5 (taken from the checkpoint with --resume)')
     p.add_argument('--config', help='YAML file, or a packaged profile name (e.g. "seed")')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE', help='override a config value')

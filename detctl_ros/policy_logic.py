@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from policies.schedules import linear_schedule   # the trainer's exploration-noise schedule
 from sim_bridge.spec import ActionMap, ObservationBuilder
 
 # Why a state message produced no actor command. Each is counted and logged (throttled) by the node.
@@ -27,13 +28,6 @@ REJECT_REASONS = (
     'spec_mismatch',        # the simulator/robot announced command joints or gears this actor cannot drive
     'no_checkpoint',        # explore mode started without a checkpoint: no command until one is announced
 )
-
-
-def linear_schedule(start, end, duration, t):
-    """Same schedule as the trainer's exploration noise (policies.ddpg.linear_schedule)."""
-    if duration <= 0:
-        return end
-    return start + (end - start) * min(1.0, t / duration)
 
 
 class RejectCounters:

@@ -10,11 +10,13 @@ CartPole), Gaussian with state-independent log-std for continuous ones (MuJoCo).
 The main process only starts workers, logs their episodes, checkpoints and evaluates. `load_policy` acts
 deterministically: argmax of the logits, or the Gaussian mean (clipped to the action box).
 """
+import dataclasses
 import json
 import os
 import queue as queue_mod
 import signal
 import time
+from typing import Optional
 
 import gymnasium as gym
 import numpy as np
@@ -22,15 +24,51 @@ import torch
 import torch.multiprocessing as mp
 
 from policies import atari
+from policies.atari import AtariOptions
 from policies import checkpoint as ckpt
 from policies import stop_signal
+from policies.config import RunOptions, option
 from policies.cpu import flush_denormals, set_training_threads
 from policies.checkpoint import load_optimizer_state, optimizer_state
-from policies.dqn import make_eval_env as _dqn_eval_env, make_train_env, obs_kind, observation_spec
+from policies.envs import (discrete_action_spec, discrete_observation_spec, make_discrete_train_env, make_eval_env,
+                           obs_kind)
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import build_network
 from policies.networks_discrete import body_spec
+
+
+@dataclasses.dataclass
+class A3CConfig(AtariOptions, RunOptions):
+    """A3C (Mnih et al. 2016): n-step actor-critic, shared optimiser statistics, the A3C paper's conv net."""
+    total_steps: int = option(10_000_000, 'env (agent) steps summed over workers')
+    workers: int = option(2, 'worker processes (the paper: 16)')
+    mp_start: str = option('fork', 'torch.multiprocessing start method', choices=('fork', 'spawn'))
+    n_steps: int = option(5, 't_max: steps per rollout before an update')
+    gamma: float = option(0.99, 'discount')
+    value_coef: float = option(0.5, 'value loss weight')
+    entropy_coef: float = option(0.01, 'entropy bonus weight')
+    max_grad_norm: float = option(40.0, 'gradient norm clip')
+    optimizer: str = option('rmsprop', 'optimiser, its statistics shared across workers', choices=('rmsprop', 'adam'))
+    lr: float = option(7e-4, 'learning rate')
+    rmsprop_alpha: float = option(0.99, 'RMSProp smoothing')
+    rmsprop_eps: float = option(0.1, 'RMSProp epsilon')
+    adam_eps: float = option(1e-8, 'Adam epsilon')
+    init_log_std: float = option(-0.5, 'initial log std of Gaussian policies')
+    cnn_channels: list = option([16, 32], 'conv filter counts (A3C paper)')
+    cnn_kernels: list = option([8, 4], 'conv kernel sizes')
+    cnn_strides: list = option([4, 2], 'conv strides')
+    head_hidden: int = option(256, 'the fully connected layer after the body')
+    hidden: list = option([256, 256], 'MLP body for RAM / vector observations')
+    activation: str = option('relu', 'MLP body activation', choices=('relu', 'tanh', 'elu'))
+    eval_every: int = option(0, 'global steps between main-process evaluations (0: only at the end)')
+    eval_episodes: int = option(5, 'episodes per evaluation')
+    stop_return: Optional[float] = option(None, "stop once an evaluation's mean reaches this")
+    checkpoint_every: int = option(500_000, 'global steps between resumable checkpoints')
+    log_every: int = option(100, 'shared updates between loss scalars sent by worker 0')
+
+
+CONFIG = A3CConfig
 
 
 # ---- pure pieces (unit-tested) ----
@@ -89,7 +127,7 @@ def shared_optimizer(params, cfg):
 
 def make_env(cfg):
     prep = atari.default_preprocessing(cfg['env_id'], cfg)
-    return make_train_env(cfg, prep), prep
+    return make_discrete_train_env(cfg, prep), prep
 
 
 class ActorCriticPolicy:
@@ -112,10 +150,6 @@ class ActorCriticPolicy:
 def to_env_action(a, low, high):
     """Policy acts in [-1, 1]^d; map onto the env's box and clip."""
     return np.clip(low + (np.clip(a, -1.0, 1.0) + 1.0) * 0.5 * (high - low), low, high)
-
-
-def make_eval_env(manifest, render_mode=None):
-    return _dqn_eval_env(manifest, render_mode)
 
 
 def load_policy(path):
@@ -202,20 +236,28 @@ def save(path, net, opt, spec, cfg, prep, env, step, games, eval_result=None, wa
     }
     if isinstance(env.action_space, gym.spaces.Box):
         from policies.envs import env_spec_for
-        specs = env_spec_for(cfg['env_id'], cfg.get('env_kwargs'), env)
+        specs = env_spec_for(cfg['env_id'], cfg['env_kwargs'], env)
         obs_spec, act_spec = specs['observation_spec'], specs['action_spec']
     else:
-        obs_spec = observation_spec(env, obs_kind(cfg))
-        act_spec = {'type': 'discrete', 'n': int(env.action_space.n), 'low': None, 'joints': None}
-    manifest = {
-        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
-        'networks': {'actor_critic': spec}, 'preprocessing': prep, 'observation_spec': obs_spec,
-        'action_spec': act_spec, 'seed': cfg['seed'], 'env_steps': step, 'episodes': games, 'updates': None,
-        'eval': eval_result, 'human_scores': atari.human_scores(cfg['env_id']),
-        'serve': {'network': 'actor_critic', 'dtype': 'float32', 'deterministic': 'argmax / mean'},
-        'resumable': True, **ckpt.provenance(),
-    }
+        obs_spec = discrete_observation_spec(env, obs_kind(cfg))
+        act_spec = discrete_action_spec(env)
+    manifest = ckpt.manifest(cfg, {'actor_critic': spec}, obs_spec, act_spec, step, games, None, eval_result,
+                             {'network': 'actor_critic', 'dtype': 'float32', 'deterministic': 'argmax / mean'},
+                             preprocessing=prep, human_scores=atari.human_scores(cfg['env_id']))
     return ckpt.save_checkpoint(path, ckpt.state_dict_prefixed('actor_critic', net), manifest, extra)
+
+
+def restore(path, net, opt):
+    """Load the shared net's weights and the optimiser's statistics from checkpoint `path` (A3C's workers are
+    asynchronous: a resume continues, it does not replay the same steps).
+    Returns (train_state, the optimiser with its statistics in shared memory again)."""
+    tensors, manifest = ckpt.load_checkpoint(path)
+    ckpt.load_module_from(tensors, 'actor_critic', net, path)
+    state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())
+    from safetensors.torch import load_file
+    st = load_file(ckpt.check_file(path, 'train_state.safetensors', manifest))
+    load_optimizer_state(opt, 'opt', st, state['optim'])
+    return state, _reshare(opt)
 
 
 def _evaluate(net, cfg, eval_env, step):
@@ -236,13 +278,13 @@ def train(cfg):
     run_dir = cfg['run_dir']
     kind = obs_kind(cfg)
     env, prep = make_env(cfg)
-    eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
+    eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg['env_kwargs']})
     if isinstance(env.action_space, gym.spaces.Box):
         action = {'action': 'gaussian', 'act_dim': int(np.prod(env.action_space.shape)),
                   'init_log_std': float(cfg['init_log_std'])}
     else:
         action = {'action': 'categorical', 'act_dim': int(env.action_space.n)}
-    spec = {'type': 'actor_critic', 'head_hidden': int(cfg.get('head_hidden', 0)), **action,
+    spec = {'type': 'actor_critic', 'head_hidden': int(cfg['head_hidden']), **action,
             **body_spec(env.observation_space.shape, cfg, kind)}
 
     torch.manual_seed(seed)
@@ -251,18 +293,12 @@ def train(cfg):
     opt = shared_optimizer(shared.parameters(), cfg)
     step, games, wall0 = 0, 0, 0.0
     if cfg.get('resume'):
-        tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
-        ckpt.load_module_from(tensors, 'actor_critic', shared, cfg['resume'])
-        state = json.loads(open(ckpt.check_file(cfg['resume'], 'train_state.json', manifest)).read())
-        from safetensors.torch import load_file
-        st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
-        load_optimizer_state(opt, 'opt', st, state['optim'])
-        opt = _reshare(opt)
+        state, opt = restore(cfg['resume'], shared, opt)
         step, games, wall0 = state['step'], state['games'], state.get('wall_s') or 0.0
         print('[a3c] resumed %s at step %d' % (cfg['resume'], step))
     shared.share_memory()
 
-    ctx = mp.get_context(cfg.get('mp_start', 'fork'))
+    ctx = mp.get_context(cfg['mp_start'])
     global_step = ctx.Value('l', step)
     updates = ctx.Value('l', 0)
     episodes = ctx.Queue()
@@ -272,8 +308,8 @@ def train(cfg):
     for p in procs:
         p.start()
 
-    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=step, start_wall=wall0)
+    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg['tensorboard'],
+                       progress=cfg['progress'], start_step=step, start_wall=wall0)
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
     t_start, step0 = time.time(), step
     next_eval = step + cfg['eval_every'] if cfg['eval_every'] else None
@@ -298,7 +334,7 @@ def train(cfg):
                 next_eval += cfg['eval_every']
                 last_eval, rets, snapshot = _evaluate(shared, cfg, eval_env, step)
                 logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
-                if cfg.get('stop_return') is not None and last_eval['mean'] >= cfg['stop_return']:
+                if cfg['stop_return'] is not None and last_eval['mean'] >= cfg['stop_return']:
                     print('[a3c] evaluation %.1f >= stop_return %s at step %d: stopping' % (
                         last_eval['mean'], cfg['stop_return'], step))
                     solved = snapshot
@@ -326,7 +362,7 @@ def train(cfg):
     if stop_signal.requested() is not None and solved is None:
         save(latest, shared, opt, spec, cfg, prep, env, step, games, last_eval, wall_s=logger.wall())
         logger.close()
-        print('[detctl] stopped at step %d; continue with --resume %s' % (step, latest))
+        print(stop_signal.stopped_line(step, latest))
         return latest
     if solved is not None:  # the final checkpoint is exactly the evaluated weights (and their step count)
         shared.load_state_dict(solved.state_dict())

@@ -12,9 +12,29 @@ the game's own score, capped at `eval_max_steps` agent steps (the seed caps at 1
 The same `preprocessing` dict is written into every checkpoint manifest, and `make_env(env_id, prep,
 training=False)` rebuilds the evaluation env from it, so `detctl eval` sees exactly what training saw.
 """
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import AtariPreprocessing, FrameStackObservation, RecordEpisodeStatistics, TimeLimit
+
+from policies.config import ConfigError, defaults, option
+
+
+@dataclasses.dataclass
+class AtariOptions:
+    """Observation and preprocessing keys of the algorithms that play Atari (DQN family, A3C); ignored elsewhere."""
+    obs_type: str = option('pixels', 'pixels (a conv net on 84x84 frames) or ram (an MLP on the 128 bytes)',
+                           choices=('pixels', 'ram'))
+    noop_max: int = option(30, 'up to this many random no-ops at the start of a game')
+    frame_skip: int = option(4, 'frames per agent step (max-pooled over the last two)')
+    screen_size: int = option(84, 'frame side in pixels')
+    frame_stack: int = option(4, 'frames per observation')
+    terminal_on_life_loss: bool = option(True, 'a lost life ends the training episode (training only)')
+    clip_rewards: bool = option(True, 'rewards clipped to their sign (training only)')
+    fire_reset: str = option('auto', 'press FIRE after a reset: auto (games that need it) | on | off',
+                             choices=('auto', 'on', 'off'))
+    eval_max_steps: int = option(10_000, 'agent steps an evaluation game is capped at (the seed: 1e4)')
 
 _registered = False
 
@@ -161,30 +181,30 @@ class ActionRepeat(gym.Wrapper):
 
 
 def default_preprocessing(env_id, cfg):
-    """The preprocessing dict (stored in the manifest) for env_id from config keys; None for non-Atari."""
+    """The preprocessing dict (stored in the manifest) for env_id from config keys (AtariOptions' defaults for
+    any left out); None for non-Atari."""
     if not is_atari(env_id):
         return None
-    obs_type = cfg.get('obs_type', 'pixels')
-    if obs_type not in ('pixels', 'ram'):
-        from policies.config import ConfigError
-        raise ConfigError('obs_type must be "pixels" or "ram", got %r' % obs_type)
+    o = {**defaults(AtariOptions), **{k: v for k, v in cfg.items() if k in defaults(AtariOptions)}}
+    if o['obs_type'] not in ('pixels', 'ram'):
+        raise ConfigError('obs_type must be "pixels" or "ram", got %r' % o['obs_type'])
     prep = {
-        'kind': 'atari-' + obs_type,
-        'noop_max': int(cfg.get('noop_max', 30)),
-        'frame_skip': int(cfg.get('frame_skip', 4)),
-        'terminal_on_life_loss': bool(cfg.get('terminal_on_life_loss', True)),  # training only
-        'clip_rewards': bool(cfg.get('clip_rewards', True)),  # training only
-        'fire_reset': cfg.get('fire_reset', 'auto'),
-        'eval_max_steps': int(cfg.get('eval_max_steps', 10000)),
+        'kind': 'atari-' + o['obs_type'],
+        'noop_max': int(o['noop_max']),
+        'frame_skip': int(o['frame_skip']),
+        'terminal_on_life_loss': bool(o['terminal_on_life_loss']),  # training only
+        'clip_rewards': bool(o['clip_rewards']),  # training only
+        'fire_reset': o['fire_reset'],
+        'eval_max_steps': int(o['eval_max_steps']),
     }
-    if obs_type == 'pixels':
-        prep.update(screen_size=int(cfg.get('screen_size', 84)), frame_stack=int(cfg.get('frame_stack', 4)))
+    if o['obs_type'] == 'pixels':
+        prep.update(screen_size=int(o['screen_size']), frame_stack=int(o['frame_stack']))
     return prep
 
 
 def _needs_fire(env, setting):
-    if setting in (True, False):
-        return setting
+    if setting in (True, 'on', False, 'off'):   # manifests written before typed configs hold booleans
+        return setting in (True, 'on')
     meanings = env.unwrapped.get_action_meanings()
     return len(meanings) >= 3 and meanings[1] == 'FIRE'
 

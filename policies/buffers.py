@@ -2,6 +2,8 @@
 import numpy as np
 import torch
 
+from policies import checkpoint as ckpt
+
 
 class ReplayBuffer:
     FIELDS = ('obs', 'act', 'rew', 'next_obs', 'done')
@@ -44,7 +46,7 @@ class ReplayBuffer:
         n = self.size
         out = {k: getattr(self, k)[:n] if n < self.capacity else getattr(self, k) for k in self.FIELDS}
         out['meta'] = np.array([self.pos, self.size, self.capacity], dtype=np.int64)
-        out['rng'] = np.frombuffer(repr(self.rng.bit_generator.state).encode(), dtype=np.uint8)
+        out['rng'] = ckpt.json_array(self.rng.bit_generator.state)
         return out
 
     def save(self, path):
@@ -52,7 +54,6 @@ class ReplayBuffer:
             np.savez(f, **self.state_arrays())
 
     def load(self, path):
-        import ast
         with np.load(path, allow_pickle=False) as z:
             pos, size, capacity = (int(x) for x in z['meta'])
             if size > self.capacity:
@@ -73,4 +74,4 @@ class ReplayBuffer:
                 else:
                     dst[:len(arr)] = arr
             self.pos, self.size = ((size % self.capacity), size) if resize else (pos, size)
-            self.rng.bit_generator.state = ast.literal_eval(bytes(z['rng']).decode())
+            self.rng.bit_generator.state = ckpt.array_json(z['rng'])

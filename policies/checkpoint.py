@@ -58,6 +58,18 @@ def provenance():
     }
 
 
+def manifest(cfg, networks, observation_spec, action_spec, env_steps, episodes, updates, eval_result, serve,
+             resumable=True, **extra):
+    """The manifest every algorithm writes: what was trained on what, how far, what to serve, and provenance.
+    `extra`: algorithm-specific fields (Atari preprocessing, human scores, timing, ...)."""
+    return {
+        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
+        'networks': networks, 'observation_spec': observation_spec, 'action_spec': action_spec,
+        'seed': cfg['seed'], 'env_steps': env_steps, 'episodes': episodes, 'updates': updates,
+        'eval': eval_result, 'serve': serve, 'resumable': resumable, **extra, **provenance(),
+    }
+
+
 def write_bytes_atomic(path, data):
     d = os.path.dirname(os.path.abspath(path))
     os.makedirs(d, exist_ok=True)
@@ -277,13 +289,27 @@ def load_optimizer_state(opt, name, tensors, meta):
         group.update(keep)
 
 
+def json_array(obj):
+    """A JSON-able object (an RNG state) as a uint8 array, for safetensors and npz files (never pickled)."""
+    return np.frombuffer(json.dumps(obj).encode(), dtype=np.uint8)
+
+
+def array_json(a):
+    """Inverse of json_array. Replays written before RNG states were JSON hold a Python literal instead."""
+    text = bytes(np.asarray(a)).decode()
+    try:
+        return json.loads(text)
+    except ValueError:
+        import ast
+        return ast.literal_eval(text)
+
+
 def json_tensor(obj):
-    """A JSON-able object as a uint8 tensor (RNG states in safetensors, never pickled)."""
-    return torch.frombuffer(bytearray(json.dumps(obj).encode()), dtype=torch.uint8)
+    return torch.from_numpy(json_array(obj).copy())
 
 
 def tensor_json(t):
-    return json.loads(bytes(t.numpy().tobytes()).decode())
+    return array_json(t.numpy())
 
 
 def rng_state_tensors(np_rng, env=None):

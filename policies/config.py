@@ -105,6 +105,26 @@ def option(default, doc, choices=None):
     return dataclasses.field(default=default, metadata=meta)
 
 
+@dataclasses.dataclass
+class RunOptions:
+    """The keys every typed algorithm config shares: what to train on, for how long, and the bookkeeping."""
+    algo: str = option('', 'algorithm name (set by the CLI)')
+    env_id: str = option('', 'Gymnasium environment id (set by the CLI)')
+    env_kwargs: dict = option({}, 'keyword arguments for gymnasium.make')
+    seed: int = option(0, 'seed of torch, numpy, the env and the replay draws')
+    total_steps: int = option(1_000_000, 'env (agent) steps to train for')
+    eval_every: int = option(5000, 'env steps between evaluations')
+    eval_episodes: int = option(10, 'episodes per evaluation')
+    checkpoint_every: int = option(50_000, 'env steps between resumable checkpoints (taken at episode ends)')
+    log_every: int = option(1000, 'updates between logged losses')
+    threads: int = option(1, 'torch threads for the updates')
+    tensorboard: bool = option(True, 'write TensorBoard event files beside the CSV logs')
+    progress: bool = option(True, 'progress bar on stderr')
+    run_dir: str = option('', 'output directory (set by the CLI)')
+    resume: typing.Optional[str] = option(None, 'checkpoint to resume from (set by the CLI)')
+    command: str = option('', 'the command line that started the run (set by the CLI)')
+
+
 def config_schema(algo):
     """The algorithm's typed config dataclass, or None where its config is a plain mapping."""
     return getattr(importlib.import_module(ALGOS[algo][0]), 'CONFIG', None)
@@ -117,10 +137,16 @@ def defaults(schema):
 
 def _check_type(name, value, kind):
     origin, args = typing.get_origin(kind), typing.get_args(kind)
-    if origin is typing.Union:  # Optional[...]
+    if origin is typing.Union:  # Optional[...] or a choice of types (e.g. Union[bool, str])
         if value is None and type(None) in args:
             return None
-        kind = next(a for a in args if a is not type(None))
+        kinds = [a for a in args if a is not type(None)]
+        for k in kinds[:-1]:
+            try:
+                return _check_type(name, value, k)
+            except ConfigError:
+                pass
+        kind = kinds[-1]
         origin = typing.get_origin(kind)
     if kind is bool:
         if isinstance(value, bool):

@@ -1,6 +1,6 @@
 """DDPG with every trick as its own flag; TD3 is this file with twin + smoothing + delay + soft tau on.
 
-Flags (see policies/configs/{ddpg,td3}/default.yaml):
+Flags (DDPGConfig below; the target maths in policies/td_targets.py):
   target_sync: hard | soft      hard copies targets every `hard_sync_every` critic updates (the seed's C);
                                 soft does Polyak averaging with `tau` each actor update (TD3 paper).
   critic_weight_decay           L2 on critic weights via Adam's weight_decay (the seed sweeps 2e-4..5e-3).
@@ -15,7 +15,6 @@ import json
 import os
 import sys
 import time
-from typing import Optional
 
 import numpy as np
 import torch
@@ -26,29 +25,26 @@ from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
-from policies.config import option
+from policies.config import RunOptions, option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
-from policies.envs import env_spec_for, make_env
+from policies.envs import env_spec_for, make_env, make_eval_env  # noqa: F401 -- make_eval_env: the module's interface
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import Actor, Critic, actor_spec, critic_spec
 from policies.randomization import KEYS as RANDOMIZE_KEYS
+from policies.schedules import linear_schedule
+from policies.td_targets import hard_update, smoothed_action, soft_update, td_target  # the trick definitions
 
 
 FAST_PATHS = ('auto', 'off', 'bf16', 'fp32')
 
 
 @dataclasses.dataclass
-class DDPGConfig:
+class DDPGConfig(RunOptions):
     """DDPG / TD3 settings. The defaults are TD3's (Fujimoto et al. 2018); configs/ddpg/default.yaml sets the
     seed report's DDPG (single critic, hard sync, no smoothing, no delay) over them."""
-    algo: str = option('td3', 'algorithm name (set by the CLI)')
-    env_id: str = option('', 'Gymnasium environment id (set by the CLI)')
-    env_kwargs: dict = option({}, 'keyword arguments for gymnasium.make')
     randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
                              '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
-    seed: int = option(0, 'seed of torch, numpy, the env and the replay draws')
-    total_steps: int = option(1_000_000, 'env steps to train for')
     learning_starts: int = option(25_000, 'uniform random actions before learning')
     buffer_size: int = option(1_000_000, 'replay capacity in transitions')
     batch_size: int = option(256, 'transitions per update')
@@ -71,50 +67,15 @@ class DDPGConfig:
     policy_delay: int = option(2, 'critic updates per actor (and soft target) update')
     train_every: int = option(1, "the seed's skip frame: train every k env steps")
     gradient_steps: int = option(1, 'updates each time it trains')
-    eval_every: int = option(5000, 'env steps between evaluations')
-    eval_episodes: int = option(10, 'deterministic episodes per evaluation')
-    checkpoint_every: int = option(50_000, 'env steps between resumable checkpoints (taken at episode ends)')
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
     keep_best: bool = option(True, 'run_dir/best: actor-only checkpoint of the best evaluation')
-    log_every: int = option(1000, 'updates between logged losses')
-    threads: int = option(1, 'torch threads for the updates')
     fast_path: str = option('auto', 'update implementation (policies/fast_update.py): auto = bf16 on AMX CPUs for '
                                     '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
                             choices=FAST_PATHS)
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
-    tensorboard: bool = option(True, 'write TensorBoard event files beside the CSV logs')
-    progress: bool = option(True, 'progress bar on stderr')
-    run_dir: str = option('', 'output directory (set by the CLI)')
-    resume: Optional[str] = option(None, 'checkpoint to resume from (set by the CLI)')
-    command: str = option('', 'the command line that started the run (set by the CLI)')
 
 
 CONFIG = DDPGConfig
-
-
-# ---- the trick definitions, as pure functions (unit-tested against their formulas) ----
-
-def td_target(rew, done, gamma, q1_next, q2_next=None):
-    """y = r + gamma * (1 - done) * Q'(s', a')   (min over twins when q2_next is given)."""
-    q_next = q1_next if q2_next is None else torch.min(q1_next, q2_next)
-    return rew + gamma * (1.0 - done) * q_next
-
-
-def smoothed_action(next_act, noise, noise_clip, low, high):
-    """Target policy smoothing: clipped noise added to the target action, then clipped to the box."""
-    return (next_act + noise.clamp(-noise_clip, noise_clip)).clamp(low, high)
-
-
-@torch.no_grad()
-def soft_update(target, source, tau):
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.mul_(1.0 - tau).add_(s, alpha=tau)
-
-
-@torch.no_grad()
-def hard_update(target, source):
-    for t, s in zip(target.parameters(), source.parameters()):
-        t.copy_(s)
 
 
 def resolve_fast_path(mode, hidden):
@@ -131,12 +92,6 @@ def resolve_fast_path(mode, hidden):
     if min(int(h) for h in hidden) < 128:
         return 'off'
     return 'bf16' if cpu_has_fast_bf16() else 'fp32'
-
-
-def linear_schedule(start, end, duration, t):
-    if duration <= 0:
-        return end
-    return start + (end - start) * min(1.0, t / duration)
 
 
 class DDPG:
@@ -275,21 +230,6 @@ class DDPG:
             self.fast.invalidate()
 
 
-def _rng_state_arrays(np_rng, env):
-    out = {
-        'torch_rng': torch.get_rng_state(),
-        'numpy_rng': torch.frombuffer(bytearray(json.dumps(np_rng.bit_generator.state).encode()), dtype=torch.uint8),
-    }
-    if env is not None:  # None: online learning (trainer_node), the env lives in the sim bridge
-        out['env_rng'] = torch.frombuffer(bytearray(json.dumps(env.unwrapped.np_random.bit_generator.state).encode()),
-                                          dtype=torch.uint8)
-    return out
-
-
-def _bytes_json(t):
-    return json.loads(bytes(t.numpy().tobytes()).decode())
-
-
 def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_result=None, extra_files=None,
          wall_s=None):
     """Checkpoint: serving weights + manifest; plus resume state (optimisers, RNGs, counters, replay).
@@ -298,7 +238,7 @@ def save(path, agent, cfg, spec, step, episode, np_rng, env, buffer=None, eval_r
     added to the checkpoint and hashed in the manifest like the other resume files."""
     opt_tensors, opt_meta = agent.optimizer_tensors()
     state_tensors = dict(opt_tensors)
-    state_tensors.update(_rng_state_arrays(np_rng, env))
+    state_tensors.update(ckpt.rng_state_tensors(np_rng, env))
     extra = {
         'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state_tensors.items()}, p),
         'train_state.json': json.dumps({'step': step, 'episode': episode, 'optim': opt_meta,
@@ -319,13 +259,9 @@ def _manifest(agent, cfg, spec, step, episode, eval_result, actor_only=False):
         networks['critic1'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
         if agent.critic2 is not None:
             networks['critic2'] = critic_spec(obs_dim, act_dim, cfg['hidden'])
-    return {
-        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
-        'networks': networks, 'observation_spec': spec['observation_spec'], 'action_spec': spec['action_spec'],
-        'seed': cfg['seed'], 'env_steps': step, 'episodes': episode, 'updates': agent.critic_updates,
-        'eval': eval_result, 'serve': {'network': 'actor', 'dtype': 'float32'},
-        'resumable': not actor_only, **ckpt.provenance(),
-    }
+    return ckpt.manifest(cfg, networks, spec['observation_spec'], spec['action_spec'], step, episode,
+                         agent.critic_updates, eval_result, {'network': 'actor', 'dtype': 'float32'},
+                         resumable=not actor_only)
 
 
 def save_best(path, agent, cfg, spec, step, episode, eval_result):
@@ -364,10 +300,6 @@ def load_policy(path):
     return DeterministicActor.from_checkpoint(path)
 
 
-def make_eval_env(manifest, render_mode=None):
-    return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
-
-
 def train(cfg, on_step=None):
     """Offline training loop. Periodic checkpoints land at episode boundaries so resume is exact.
 
@@ -378,9 +310,9 @@ def train(cfg, on_step=None):
     set_training_threads(cfg['threads'])
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
-    env = make_env(cfg['env_id'], cfg.get('env_kwargs'), randomize=cfg.get('randomize'))  # training env only
-    eval_env = make_env(cfg['env_id'], cfg.get('env_kwargs'))
-    spec = env_spec_for(cfg['env_id'], cfg.get('env_kwargs'), env)
+    env = make_env(cfg['env_id'], cfg['env_kwargs'], randomize=cfg['randomize'])  # training env only
+    eval_env = make_env(cfg['env_id'], cfg['env_kwargs'])
+    spec = env_spec_for(cfg['env_id'], cfg['env_kwargs'], env)
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(np.prod(env.action_space.shape))
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
@@ -397,10 +329,10 @@ def train(cfg, on_step=None):
 
     if cfg.get('resume'):
         state, st = restore(cfg['resume'], agent, buffer)
-        np_rng.bit_generator.state = _bytes_json(st['numpy_rng'])
+        np_rng.bit_generator.state = ckpt.tensor_json(st['numpy_rng'])
         step, episode, wall0 = state['step'], state['episode'], state.get('wall_s') or 0.0
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
-        env.unwrapped.np_random.bit_generator.state = _bytes_json(st['env_rng'])
+        env.unwrapped.np_random.bit_generator.state = ckpt.tensor_json(st['env_rng'])
         obs, _ = env.reset()
     # a checkpoint without its replay (save_replay: false): refill learning_starts steps (current actor + noise)
     # before updating again, instead of regressing onto a handful of fresh transitions
@@ -460,15 +392,14 @@ def train(cfg, on_step=None):
             episode += 1
             logger.episode(step, ep_ret, ep_len)
             ep_ret, ep_len = 0.0, 0
-            pause = 0 < int(cfg['pause_at'] or 0) <= step or stop_signal.requested() is not None
+            pause = stop_signal.pause_due(cfg['pause_at'], step)
             if want_ckpt or pause:
                 save(latest, agent, cfg, spec, step, episode, np_rng, env,
                      buffer if cfg['save_replay'] else None, last_eval, wall_s=logger.wall())
                 want_ckpt = False
             if pause:
                 logger.close()
-                print('[detctl] %s at step %d; continue with --resume %s' % (
-                    'stopped' if stop_signal.requested() else 'paused', step, latest))
+                print(stop_signal.stopped_line(step, latest))
                 return latest
             obs, _ = env.reset()
         logger.progress(step, agent.critic_updates)

@@ -15,28 +15,79 @@ by the frame replay (policies/frame_replay.py).
 `load_policy` returns an epsilon-greedy policy with the checkpoint's `eval_epsilon` (0 = greedy, the
 literature evaluates Atari at 0.001-0.05) and a fixed-seed RNG, so an evaluation is reproducible.
 """
+import dataclasses
 import json
 import os
 import sys
 import time
+from typing import Optional, Union
 
-import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from policies import atari
+from policies.atari import AtariOptions
 from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.checkpoint import load_optimizer_state, optimizer_state
 from policies.buffers import ReplayBuffer
-from policies.config import ConfigError
+from policies.config import ConfigError, RunOptions, option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
+from policies.envs import discrete_action_spec, discrete_observation_spec, make_discrete_train_env, obs_kind
+from policies.envs import make_eval_env  # noqa: F401 -- part of the algorithm module's interface (registry)
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
 from policies.networks import build_network
 from policies.networks_discrete import body_spec
+from policies.schedules import linear_schedule
+
+
+@dataclasses.dataclass
+class DQNConfig(AtariOptions, RunOptions):
+    """The DQN family: Nature DQN network and preprocessing, RL Baselines3 Zoo's Atari hyper-parameters.
+    double / dueling come from the algorithm name (dqn, ddqn, dueling, dddqn; policies/registry.py)."""
+    total_steps: int = option(10_000_000, 'agent steps (x frame_skip frames)')
+    double: bool = option(False, 'Double DQN: the online net picks the next action, the target net values it')
+    dueling: bool = option(False, 'dueling heads: Q = V + A - mean(A)')
+    cnn_channels: list = option([32, 64, 64], 'conv filter counts (Nature DQN)')
+    cnn_kernels: list = option([8, 4, 3], 'conv kernel sizes')
+    cnn_strides: list = option([4, 2, 1], 'conv strides')
+    head_hidden: int = option(512, 'the fully connected layer after the body (each dueling stream has its own)')
+    hidden: list = option([512, 256, 256], 'MLP body for RAM / vector observations')
+    activation: str = option('relu', 'MLP body activation', choices=('relu', 'tanh', 'elu'))
+    buffer_size: int = option(100_000, 'replay capacity in transitions')
+    learning_starts: int = option(100_000, 'agent steps before the first update')
+    batch_size: int = option(32, 'transitions per update')
+    lr: float = option(1e-4, 'Adam learning rate')
+    adam_eps: float = option(1.5e-4, 'Adam epsilon')
+    gamma: float = option(0.99, 'discount')
+    n_step: int = option(1, 'n-step returns (frame replay, pixels only)')
+    loss: str = option('huber', 'TD loss', choices=('huber', 'mse'))
+    max_grad_norm: Optional[float] = option(10.0, 'gradient norm clip (null: none)')
+    train_every: int = option(4, 'agent steps per update')
+    gradient_steps: int = option(1, 'updates each time it trains')
+    target_update_every: int = option(1000, 'C: agent steps between target network copies')
+    write_prob: float = option(1.0, "the seed's random writes: probability of storing a step")
+    save_replay: bool = option(False, 'keep the replay in resumable checkpoints (large for Atari)')
+    eps_schedule: str = option('steps', 'epsilon anneal clock', choices=('steps', 'episodes'))
+    eps_start: float = option(1.0, 'exploration epsilon at the start')
+    eps_end: float = option(0.01, 'exploration epsilon after the anneal')
+    eps_fraction: float = option(0.1, 'steps schedule: anneal over this fraction of total_steps')
+    eps_episodes: int = option(500, 'episodes schedule: anneal over this many games')
+    max_episodes: int = option(0, 'stop after this many games (0: no limit)')
+    eval_epsilon: float = option(0.05, 'evaluation epsilon (Nature DQN: 0.05)')
+    eval_every: int = option(250_000, 'agent steps between evaluations')
+    eval_episodes: int = option(5, 'games per evaluation')
+    checkpoint_every: int = option(100_000, 'agent steps between resumable checkpoints')
+    log_every: int = option(100, 'updates between logged losses')
+    amp_bf16: Union[bool, str] = option(False, 'bf16 autocast updates with fp32 masters: true | false | auto '
+                                               '(only where the CPU has AMX)')
+    stop_return: Optional[float] = option(None, "stop once an evaluation's mean reaches this")
+
+
+CONFIG = DQNConfig
 
 
 # ---- the definitions, as pure functions (unit-tested against their formulas) ----
@@ -49,12 +100,6 @@ def td_target(rew, done, gamma, next_q_target, next_q_online=None):
     else:
         next_v = next_q_target.gather(1, next_q_online.argmax(dim=1, keepdim=True)).squeeze(1)
     return rew + gamma * (1.0 - done) * next_v
-
-
-def linear_schedule(start, end, duration, t):
-    if duration <= 0:
-        return end
-    return start + (end - start) * min(1.0, t / duration)
 
 
 def epsilon_at(cfg, step, games):
@@ -95,7 +140,7 @@ class DQN:
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
         self.updates = 0
         self.last = {}
-        self.amp_bf16 = resolve_amp_bf16(cfg.get('amp_bf16', False))
+        self.amp_bf16 = resolve_amp_bf16(cfg['amp_bf16'])
 
     @flush_denormals()
     def update(self, batch):
@@ -168,33 +213,10 @@ class QPolicy:
 
 # ---- envs ----
 
-def obs_kind(cfg):
-    if not atari.is_atari(cfg['env_id']):
-        return 'vector'
-    return 'pixels' if cfg.get('obs_type', 'pixels') == 'pixels' else 'ram'
-
-
 def q_network_spec(cfg, obs_shape, n_actions, kind):
     """The Q-network's JSON spec (kept in the checkpoint manifest) from the config and the env's shapes."""
     return {'type': 'q_network', 'n_actions': int(n_actions), 'dueling': bool(cfg['dueling']),
-            'head_hidden': int(cfg.get('head_hidden', 0)), **body_spec(obs_shape, cfg, kind)}
-
-
-def make_train_env(cfg, prep):
-    if prep is not None:
-        return atari.make_env(cfg['env_id'], prep, training=True, seed=cfg['seed'], env_kwargs=cfg.get('env_kwargs'))
-    return gym.wrappers.RecordEpisodeStatistics(gym.make(cfg['env_id'], **(cfg.get('env_kwargs') or {})))
-
-
-def make_eval_env(manifest, render_mode=None):
-    prep = manifest.get('preprocessing')
-    if prep:
-        return atari.make_env(manifest['env_id'], prep, training=False, render_mode=render_mode,
-                              env_kwargs=manifest.get('env_kwargs'))
-    kwargs = dict(manifest.get('env_kwargs') or {})
-    if render_mode:
-        kwargs['render_mode'] = render_mode
-    return gym.make(manifest['env_id'], **kwargs)
+            'head_hidden': int(cfg['head_hidden']), **body_spec(obs_shape, cfg, kind)}
 
 
 def load_policy(path, epsilon=None):
@@ -207,29 +229,9 @@ def load_policy(path, epsilon=None):
 
 # ---- checkpoints (weights + manifest; resume state: Adam moments, RNGs, counters, optional replay) ----
 
-def json_tensor(obj):
-    return torch.frombuffer(bytearray(json.dumps(obj).encode()), dtype=torch.uint8)
-
-
-def tensor_json(t):
-    return json.loads(bytes(t.numpy().tobytes()).decode())
-
-
-def observation_spec(env, kind):
-    shape = [int(s) for s in env.observation_space.shape]
-    return {'shape': shape, 'dim': int(np.prod(shape)), 'dtype': str(env.observation_space.dtype),
-            'kind': kind, 'ros_observable': False}
-
-
-def action_spec(env):
-    meanings = env.unwrapped.get_action_meanings() if hasattr(env.unwrapped, 'get_action_meanings') else None
-    return {'type': 'discrete', 'n': int(env.action_space.n), 'meanings': meanings, 'low': None, 'joints': None}
-
-
 def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result=None, timing=None, wall_s=None):
     opt_tensors, opt_meta = optimizer_state(agent.opt, 'opt')
-    state = {**opt_tensors, 'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state),
-             'env_rng': json_tensor(env.unwrapped.np_random.bit_generator.state)}
+    state = {**opt_tensors, **ckpt.rng_state_tensors(np_rng, env)}
     from safetensors.torch import save_file
     extra = {
         'train_state.safetensors': lambda p: save_file({k: v.contiguous() for k, v in state.items()}, p),
@@ -238,16 +240,27 @@ def save(path, agent, cfg, prep, env, counters, np_rng, replay=None, eval_result
     }
     if replay is not None:
         extra['replay.npz'] = replay.save
-    manifest = {
-        'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
-        'networks': {'q': agent.spec}, 'preprocessing': prep,
-        'observation_spec': observation_spec(env, obs_kind(cfg)), 'action_spec': action_spec(env),
-        'seed': cfg['seed'], 'env_steps': counters['step'], 'episodes': counters['episode'],
-        'games': counters['games'], 'updates': agent.updates, 'eval': eval_result,
-        'human_scores': atari.human_scores(cfg['env_id']), 'serve': {'network': 'q', 'dtype': 'float32'},
-        'resumable': True, 'timing': timing, **ckpt.provenance(),
-    }
+    manifest = ckpt.manifest(cfg, {'q': agent.spec}, discrete_observation_spec(env, obs_kind(cfg)),
+                             discrete_action_spec(env), counters['step'], counters['episode'], agent.updates,
+                             eval_result, {'network': 'q', 'dtype': 'float32'}, preprocessing=prep,
+                             games=counters['games'], human_scores=atari.human_scores(cfg['env_id']), timing=timing)
     return ckpt.save_checkpoint(path, agent.tensors(), manifest, extra)
+
+
+def restore(path, agent, np_rng, env, replay):
+    """Load weights, Adam state, update count, RNGs (torch, numpy, env) and, if saved, the replay from checkpoint
+    `path`. Returns its train_state (counters). The env RNG is the one saved right before a reset."""
+    tensors, manifest = ckpt.load_checkpoint(path)
+    agent.load_tensors(tensors, path)
+    state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())
+    from safetensors.torch import load_file
+    st = load_file(ckpt.check_file(path, 'train_state.safetensors', manifest))
+    load_optimizer_state(agent.opt, 'opt', st, state['optim'])
+    agent.updates = state['updates']
+    ckpt.restore_rng_states(st, np_rng, env)
+    if 'replay.npz' in (manifest.get('files') or {}):
+        replay.load(ckpt.check_file(path, 'replay.npz', manifest))
+    return state
 
 
 def _evaluate(agent, cfg, eval_env, n_actions, step):
@@ -260,11 +273,11 @@ def _evaluate(agent, cfg, eval_env, n_actions, step):
 
 def train(cfg):
     """Offline training loop. Checkpoints land at game boundaries; a resumed run starts a fresh game."""
-    set_training_threads(cfg.get('threads', 1))
+    set_training_threads(cfg['threads'])
     if cfg['loss'] not in ('huber', 'mse'):
         raise ConfigError('loss must be "huber" or "mse", got %r' % cfg['loss'])
     epsilon_at(cfg, 0, 0)  # validates the schedule before any env is built
-    n_step = cfg.get('n_step', 1)  # checkpoints from before n_step existed lack the key
+    n_step = cfg['n_step']
     if not isinstance(n_step, int) or n_step < 1:
         raise ConfigError('n_step must be an integer >= 1, got %r' % (n_step,))
     seed = int(cfg['seed'])
@@ -274,8 +287,8 @@ def train(cfg):
         raise ConfigError('n_step %d: n-step returns are implemented in the frame replay only (Atari pixels); '
                           'use n_step: 1 for %s observations' % (n_step, kind))
     prep = atari.default_preprocessing(cfg['env_id'], cfg)
-    env = make_train_env(cfg, prep)
-    eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg.get('env_kwargs')})
+    env = make_discrete_train_env(cfg, prep)
+    eval_env = make_eval_env({'env_id': cfg['env_id'], 'preprocessing': prep, 'env_kwargs': cfg['env_kwargs']})
     n_actions = int(env.action_space.n)
     spec = q_network_spec(cfg, env.observation_space.shape, n_actions, kind)
 
@@ -283,7 +296,7 @@ def train(cfg):
     np_rng = np.random.default_rng(seed)
     agent = DQN(spec, cfg)
     print('[detctl] %s update: %s (amp_bf16=%s)' % (cfg['algo'], 'bf16 autocast, fp32 masters' if agent.amp_bf16
-                                                    else 'fp32', cfg.get('amp_bf16', False)), file=sys.stderr)
+                                                    else 'fp32', cfg['amp_bf16']), file=sys.stderr)
     capacity = int(cfg['buffer_size'])  # np.zeros commits pages lazily: a short run touches only what it uses
     if kind == 'pixels':
         replay = FrameReplay(capacity, frame_shape=env.observation_space.shape[1:],
@@ -301,21 +314,10 @@ def train(cfg):
     obs, _ = env.reset(seed=seed)
 
     if cfg.get('resume'):
-        tensors, manifest = ckpt.load_checkpoint(cfg['resume'])
-        agent.load_tensors(tensors, cfg['resume'])
-        state = json.loads(open(ckpt.check_file(cfg['resume'], 'train_state.json', manifest)).read())
-        from safetensors.torch import load_file
-        st = load_file(ckpt.check_file(cfg['resume'], 'train_state.safetensors', manifest))
-        load_optimizer_state(agent.opt, 'opt', st, state['optim'])
-        agent.updates = state['updates']
+        state = restore(cfg['resume'], agent, np_rng, env, replay)
         counters = {k: state[k] for k in counters}
         wall0 = state.get('wall_s') or 0.0
-        torch.set_rng_state(st['torch_rng'])
-        np_rng.bit_generator.state = tensor_json(st['numpy_rng'])
-        if 'replay.npz' in (manifest.get('files') or {}):
-            replay.load(ckpt.check_file(cfg['resume'], 'replay.npz', manifest))
-            filled = len(replay)
-        env.unwrapped.np_random.bit_generator.state = tensor_json(st['env_rng'])
+        filled = len(replay)
         obs, _ = env.reset()
         print('[dqn] resumed %s at step %d (%d games, %d updates, replay %d)' % (
             cfg['resume'], counters['step'], counters['games'], agent.updates, filled))
@@ -326,12 +328,12 @@ def train(cfg):
     if kind == 'pixels':
         replay.start_episode(obs)
 
-    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg.get('tensorboard', True),
-                       progress=cfg.get('progress', True), start_step=counters['step'], start_updates=agent.updates,
+    logger = RunLogger(run_dir, cfg, cfg['total_steps'], tensorboard=cfg['tensorboard'],
+                       progress=cfg['progress'], start_step=counters['step'], start_updates=agent.updates,
                        start_wall=wall0)
     latest = os.path.join(run_dir, 'checkpoints', 'latest')
-    save_replay = cfg.get('save_replay', False)
-    max_games = cfg.get('max_episodes') or 0
+    save_replay = cfg['save_replay']
+    max_games = cfg['max_episodes'] or 0
     want_ckpt, last_eval = False, None
     t_start, step0, updates0 = time.time(), counters['step'], agent.updates
     eps = epsilon_at(cfg, counters['step'], counters['games'])
@@ -363,7 +365,7 @@ def train(cfg):
         if cfg['eval_every'] and step % cfg['eval_every'] == 0:
             last_eval, rets = _evaluate(agent, cfg, eval_env, n_actions, step)
             logger.evaluation(step, last_eval['mean'], last_eval['std'], rets)
-            if cfg.get('stop_return') is not None and last_eval['mean'] >= cfg['stop_return']:
+            if cfg['stop_return'] is not None and last_eval['mean'] >= cfg['stop_return']:
                 print('[dqn] evaluation %.1f >= stop_return %s at step %d: stopping' % (
                     last_eval['mean'], cfg['stop_return'], step))
                 break
@@ -384,7 +386,7 @@ def train(cfg):
                 want_ckpt = False
             if stop:
                 logger.close()
-                print('[detctl] stopped at step %d; continue with --resume %s' % (step, latest))
+                print(stop_signal.stopped_line(step, latest))
                 return latest
             obs, _ = env.reset()
             if kind == 'pixels':

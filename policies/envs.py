@@ -1,4 +1,5 @@
-"""Environment construction for vector-observation tasks (MuJoCo, classic control)."""
+"""Environment construction and the specs written into manifests, for every algorithm: vector-observation tasks
+(MuJoCo, classic control) here, Atari through policies/atari.py."""
 import gymnasium as gym
 import numpy as np
 
@@ -60,3 +61,42 @@ def applied_action(action, action_spec):
         return np.clip(action, action_spec['low'], action_spec['high'])
     from sim_bridge.spec import ctrl_to_effort, effort_to_ctrl
     return effort_to_ctrl(action_spec, ctrl_to_effort(action_spec, action))
+
+
+def make_eval_env(manifest, render_mode=None):
+    """The evaluation env a checkpoint was trained for: Atari with its recorded preprocessing, else plain."""
+    prep = manifest.get('preprocessing')
+    if prep:
+        from policies import atari
+        return atari.make_env(manifest['env_id'], prep, training=False, render_mode=render_mode,
+                              env_kwargs=manifest.get('env_kwargs'))
+    return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
+
+
+# ---- discrete-action tasks (the DQN family, discrete A3C) ----
+
+def obs_kind(cfg):
+    """'vector' (classic control), 'pixels' or 'ram' (Atari, by the config's obs_type)."""
+    from policies import atari
+    if not atari.is_atari(cfg['env_id']):
+        return 'vector'
+    return 'pixels' if cfg.get('obs_type', 'pixels') == 'pixels' else 'ram'
+
+
+def make_discrete_train_env(cfg, prep):
+    """Training env: Atari with `prep` (training-only wrappers on), else the plain env with episode stats."""
+    if prep is not None:
+        from policies import atari
+        return atari.make_env(cfg['env_id'], prep, training=True, seed=cfg['seed'], env_kwargs=cfg.get('env_kwargs'))
+    return gym.wrappers.RecordEpisodeStatistics(gym.make(cfg['env_id'], **(cfg.get('env_kwargs') or {})))
+
+
+def discrete_observation_spec(env, kind):
+    shape = [int(s) for s in env.observation_space.shape]
+    return {'shape': shape, 'dim': int(np.prod(shape)), 'dtype': str(env.observation_space.dtype),
+            'kind': kind, 'ros_observable': False}
+
+
+def discrete_action_spec(env):
+    meanings = env.unwrapped.get_action_meanings() if hasattr(env.unwrapped, 'get_action_meanings') else None
+    return {'type': 'discrete', 'n': int(env.action_space.n), 'meanings': meanings, 'low': None, 'joints': None}

@@ -23,7 +23,7 @@ Only ReLU MLPs of the shape built by `policies.networks.Actor/Critic` are handle
 import torch
 from torch import nn
 
-from policies.ddpg import smoothed_action, td_target  # the trick definitions, written once
+from policies.td_targets import smoothed_action, td_target  # the trick definitions, written once
 
 BF16 = torch.bfloat16
 F32 = torch.float32

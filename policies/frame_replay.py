@@ -12,10 +12,11 @@ observation after the last of them, `done` whether that one terminated, and `dis
 rewards summed: an n-step return is cut short at a termination, an episode boundary (a time-limit truncation
 bootstraps from its last observation) and the newest stored step.
 """
-import ast
 
 import numpy as np
 import torch
+
+from policies import checkpoint as ckpt
 
 
 class FrameReplay:
@@ -135,7 +136,7 @@ class FrameReplay:
         n = self.size
         arrays = {k: getattr(self, k)[:n] for k in self.FIELDS}
         arrays['meta'] = np.array([self.ptr, self.size, self.capacity, self.stack, self._episode_pos], dtype=np.int64)
-        arrays['rng'] = np.frombuffer(repr(self.rng.bit_generator.state).encode(), dtype=np.uint8)
+        arrays['rng'] = ckpt.json_array(self.rng.bit_generator.state)
         with open(path, 'wb') as f:
             np.savez(f, **arrays)
 
@@ -151,4 +152,4 @@ class FrameReplay:
                     raise ValueError('%s: replay field %s has shape %s' % (path, k, arr.shape))
                 getattr(self, k)[:size] = arr
             self.ptr, self.size, self._episode_pos = ptr, size, episode_pos
-            self.rng.bit_generator.state = ast.literal_eval(bytes(z['rng']).decode())
+            self.rng.bit_generator.state = ckpt.array_json(z['rng'])

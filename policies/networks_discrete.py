@@ -119,14 +119,14 @@ def body_spec(obs_shape, cfg, obs_kind):
     """Network body spec from an observation shape and config: 'pixels' -> CNN, 'ram'/'vector' -> MLP."""
     if obs_kind == 'pixels':
         return {'body': 'cnn', 'in_channels': int(obs_shape[0]), 'size': int(obs_shape[-1]),
-                'channels': [int(c) for c in cfg.get('cnn_channels', [32, 64, 64])],
-                'kernels': [int(k) for k in cfg.get('cnn_kernels', [8, 4, 3])],
-                'strides': [int(s) for s in cfg.get('cnn_strides', [4, 2, 1])]}
+                'channels': [int(c) for c in cfg['cnn_channels']],
+                'kernels': [int(k) for k in cfg['cnn_kernels']],
+                'strides': [int(s) for s in cfg['cnn_strides']]}
     dim = 1
     for s in obs_shape:
         dim *= int(s)
     return {'body': 'mlp', 'in_dim': dim, 'hidden': [int(h) for h in cfg['hidden']],
-            'activation': cfg.get('activation', 'relu'), 'input_scale': 1.0 / 255.0 if obs_kind == 'ram' else 1.0}
+            'activation': cfg['activation'], 'input_scale': 1.0 / 255.0 if obs_kind == 'ram' else 1.0}
 
 
 BUILDERS = {

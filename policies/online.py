@@ -124,7 +124,7 @@ class OnlineLearner:
         set_training_threads(cfg['threads'])
         self.cfg = cfg
         seed = int(cfg['seed'])
-        self.obs_dim, self.act_dim, self.low, self.high, self.spec = env_shapes(cfg['env_id'], cfg.get('env_kwargs'))
+        self.obs_dim, self.act_dim, self.low, self.high, self.spec = env_shapes(cfg['env_id'], cfg['env_kwargs'])
         torch.manual_seed(seed)
         self.np_rng = np.random.default_rng(seed)  # kept for the checkpoint format (save() stores it)
         self.agent = ddpg.DDPG(self.obs_dim, self.act_dim, self.low, self.high, cfg)
@@ -214,7 +214,7 @@ class OnlineLearner:
             raise ckpt.CheckpointError('%s holds %s on %s, this trainer runs %s on %s' % (
                 path, manifest.get('algo'), manifest.get('env_id'), self.cfg['algo'], self.cfg['env_id']))
         _, st = ddpg.restore(path, self.agent, self.buffer)
-        self.np_rng.bit_generator.state = ddpg._bytes_json(st['numpy_rng'])
+        self.np_rng.bit_generator.state = ckpt.tensor_json(st['numpy_rng'])
         with open(ckpt.check_file(path, ONLINE_STATE, manifest)) as f:
             state = json.load(f)
         self.inserted = int(state['inserted'])

@@ -17,6 +17,17 @@ def requested():
     return _received[0] if _received else None
 
 
+def pause_due(pause_at, step):
+    """At an episode end: whether the loop stops here resumably (`pause_at` reached, or a signal asked)."""
+    return 0 < int(pause_at or 0) <= step or requested() is not None
+
+
+def stopped_line(step, latest):
+    """What a loop prints when it stops resumably."""
+    return '[detctl] %s at step %d; continue with --resume %s' % (
+        'stopped' if requested() else 'paused', step, latest)
+
+
 def _handler(signum, frame):
     if _received:
         raise SystemExit(128 + signum)

@@ -20,7 +20,6 @@ import json
 import math
 import os
 import time
-from typing import Optional
 
 import numpy as np
 import torch
@@ -30,10 +29,10 @@ from safetensors.torch import load_file, save_file
 from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
-from policies.config import check_config, option
+from policies.config import RunOptions, check_config, option
 from policies.cpu import flush_denormals, set_training_threads
 from policies.ddpg import FAST_PATHS, resolve_fast_path
-from policies.envs import env_spec_for, make_env
+from policies.envs import env_spec_for, make_env, make_eval_env  # noqa: F401 -- make_eval_env: the module's interface
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
 from policies.logger import RunLogger
@@ -42,15 +41,10 @@ from policies.sale import Encoder, SaleActor, TD7Policy, TwinCritic, td7_policy_
 
 
 @dataclasses.dataclass
-class TD7Config:
+class TD7Config(RunOptions):
     """TD7's hyper-parameters; the defaults are the published ones (sfujim/TD7, MuJoCo)."""
-    algo: str = option('td7', 'algorithm name (set by the CLI)')
-    env_id: str = option('', 'Gymnasium environment id (set by the CLI)')
-    env_kwargs: dict = option({}, 'keyword arguments for gymnasium.make')
     randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
                              '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
-    seed: int = option(0, 'seed of torch, numpy, the env and the replay draws')
-    total_steps: int = option(1_000_000, 'env steps to train for')
     learning_starts: int = option(25_000, 'uniform random actions before the first update')
     buffer_size: int = option(1_000_000, 'replay capacity in transitions')
     batch_size: int = option(256, 'transitions per update')
@@ -84,19 +78,9 @@ class TD7Config:
     checkpoint_switch_updates: int = option(750_000, 'updates before switching from 1 assessed episode to many')
     checkpoint_reset_weight: float = option(0.9, 'the best minimum return is scaled by this at the switch')
     # bookkeeping
-    eval_every: int = option(5000, 'env steps between evaluations of the served policy')
-    eval_episodes: int = option(10, 'deterministic episodes per evaluation')
-    checkpoint_every: int = option(50_000, 'env steps between resumable checkpoints (taken at episode ends)')
     save_replay: bool = option(True, 'keep the replay (and its priorities) in resumable checkpoints')
     keep_best: bool = option(True, 'run_dir/best: policy-only checkpoint of the best evaluation')
-    log_every: int = option(1000, 'updates between logged losses')
-    threads: int = option(1, 'torch threads for the updates')
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
-    tensorboard: bool = option(True, 'write TensorBoard event files beside the CSV logs')
-    progress: bool = option(True, 'progress bar on stderr')
-    run_dir: str = option('', 'output directory (set by the CLI)')
-    resume: Optional[str] = option(None, 'checkpoint to resume from (set by the CLI)')
-    command: str = option('', 'the command line that started the run (set by the CLI)')
 
 
 CONFIG = TD7Config
@@ -315,13 +299,9 @@ class TD7:
 
 
 def _manifest(agent, hp, spec, step, episode, eval_result, policy_only=False):
-    return {
-        'algo': hp.algo, 'config': dataclasses.asdict(hp), 'env_id': hp.env_id, 'env_kwargs': hp.env_kwargs,
-        'networks': {'policy': agent.spec}, 'observation_spec': spec['observation_spec'],
-        'action_spec': spec['action_spec'], 'seed': hp.seed, 'env_steps': step, 'episodes': episode,
-        'updates': agent.updates, 'eval': eval_result, 'serve': {'network': 'policy', 'dtype': 'float32'},
-        'resumable': not policy_only, **ckpt.provenance(),
-    }
+    return ckpt.manifest(dataclasses.asdict(hp), {'policy': agent.spec}, spec['observation_spec'],
+                         spec['action_spec'], step, episode, agent.updates, eval_result,
+                         {'network': 'policy', 'dtype': 'float32'}, resumable=not policy_only)
 
 
 def save(path, agent, hp, spec, step, episode, np_rng, env, rule, buffer=None, eval_result=None, wall_s=None):
@@ -367,10 +347,6 @@ def restore(path, agent, rule, np_rng, env, buffer=None):
 
 def load_policy(path):
     return DeterministicActor.from_checkpoint(path)
-
-
-def make_eval_env(manifest, render_mode=None):
-    return make_env(manifest['env_id'], manifest.get('env_kwargs'), render_mode=render_mode)
 
 
 def train(cfg, on_step=None):
@@ -455,15 +431,14 @@ def train(cfg, on_step=None):
                 train_burst(n)
             learning = learning or step >= hp.learning_starts
             ep_ret, ep_len = 0.0, 0
-            pause = 0 < hp.pause_at <= step or stop_signal.requested() is not None
+            pause = stop_signal.pause_due(hp.pause_at, step)
             if want_ckpt or pause:
                 save(latest, agent, hp, spec, step, episode, np_rng, env, rule,
                      buffer if hp.save_replay else None, last_eval, wall_s=logger.wall())
                 want_ckpt = False
             if pause:
                 logger.close()
-                print('[detctl] %s at step %d; continue with --resume %s' % (
-                    'stopped' if stop_signal.requested() else 'paused', step, latest))
+                print(stop_signal.stopped_line(step, latest))
                 return latest
             obs, _ = env.reset()
         logger.progress(step, agent.updates)

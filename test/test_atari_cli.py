@@ -125,8 +125,8 @@ def test_a3c_runs_on_pong_pixels(tmp_path):
 
 
 @pytest.mark.parametrize('algo, env_id, bad, message', [
-    ('dqn', 'PongNoFrameskip-v4', 'obs_type=rgb', 'obs_type must be "pixels" or "ram"'),
-    ('a3c', 'CartPole-v1', 'optimizer=sgd', 'optimizer must be adam or rmsprop'),
+    ('dqn', 'PongNoFrameskip-v4', 'obs_type=rgb', "obs_type must be one of pixels | ram, got 'rgb'"),
+    ('a3c', 'CartPole-v1', 'optimizer=sgd', "optimizer must be one of rmsprop | adam, got 'sgd'"),
 ])
 def test_bad_config_is_a_clear_error_not_a_traceback(algo, env_id, bad, message, tmp_path):
     r = subprocess.run([os.path.join(BIN, 'detctl'), 'train', '--algo', algo, '--env', env_id, '--set', bad,

@@ -40,7 +40,7 @@ def test_typed_configs_write_each_default_once_and_check_sets():
     import dataclasses
     import os
     from policies.config import CONFIG_ROOT, config_schema, defaults, read_yaml
-    for algo in ('td3', 'td7'):
+    for algo in ('td3', 'td7', 'dqn', 'a3c'):
         schema = config_schema(algo)
         assert all(f.metadata.get('doc') for f in dataclasses.fields(schema)), algo
         # the folder's default.yaml restates none of the dataclass's defaults
@@ -56,6 +56,12 @@ def test_typed_configs_write_each_default_once_and_check_sets():
         load_config('td3', 'Hopper-v5', sets=['twin_critics=3'])
     with pytest.raises(ConfigError, match='hidden must be list'):
         load_config('ddpg', 'Hopper-v5', sets=['hidden=64'])
+    assert load_config('dqn', 'PongNoFrameskip-v4', 'seed')['max_grad_norm'] is None      # Optional
+    assert load_config('dqn', 'PongNoFrameskip-v4', sets=['amp_bf16=auto'])['amp_bf16'] == 'auto'   # bool or str
+    with pytest.raises(ConfigError, match='loss must be one of huber | mse'):
+        load_config('dddqn', 'PongNoFrameskip-v4', sets=['loss=l1'])
+    with pytest.raises(ConfigError, match='obs_type must be one of pixels | ram'):
+        load_config('a3c', 'PongNoFrameskip-v4', sets=['obs_type=rgb'])
 
 
 def test_detctl_config_lists_every_key_with_its_type_and_doc(capsys):

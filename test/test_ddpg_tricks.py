@@ -7,7 +7,9 @@ import torch
 
 from policies.buffers import ReplayBuffer
 from policies.config import load_config
-from policies.ddpg import DDPG, hard_update, linear_schedule, smoothed_action, soft_update, td_target
+from policies.ddpg import DDPG
+from policies.schedules import linear_schedule
+from policies.td_targets import hard_update, smoothed_action, soft_update, td_target
 
 
 def test_td_target_single_and_twin():
