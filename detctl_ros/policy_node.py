@@ -19,7 +19,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
 from sensor_msgs.msg import JointState
@@ -27,6 +27,8 @@ from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension, String
 from std_srvs.srv import SetBool, Trigger
 
 from detctl_ros import package_uri, safety
+from detctl_ros.params import ParamError
+from detctl_ros.policy_node_params import POLICY_NODE_PARAMS
 from detctl_ros.policy_logic import (REJECT_REASONS, EffortMapper, ExplorationNoise, LatencyStats, PolicyCore,
                                      RateMatch, RateMeter, RejectCounters, Served, Watchdog, bridge_spec_problems,
                                      checkpoint_problems)
@@ -42,6 +44,9 @@ SPEC_WAIT_S = 5.0
 # Announcements are latched so an explorer started after the trainer still gets the newest actor.
 ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Read at configure: refused while configured (cleanup and configure again to change them).
+READ_AT_CONFIGURE = ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period', 'observation_extras',
+                     'diagnostics_period')
 
 
 def checkpoint_id(path, manifest):
@@ -88,84 +93,14 @@ class PolicyNode(LifecycleNode):
 
     def __init__(self, **node_kwargs):
         super().__init__('policy_node', **node_kwargs)
-        d = lambda text: ParameterDescriptor(description=text)  # noqa: E731
-        self.declare_parameter('checkpoint', '', d('checkpoint directory to serve, or package://<pkg>/<path> (e.g. '
-                                                   'package://detctl_ros/actors/Hopper-v5, a shipped actor); '
-                                                   'changing it hot-reloads; may '
-                                                   'be empty in explore mode with follow_topic: the first '
-                                                   'announced checkpoint is served'))
-        self.declare_parameter('autostart', True, d('configure and activate at start'))
-        self.declare_parameter('backend', 'torch', d("'torch' (fp32, one thread) or 'onnx' (onnxruntime)"))
-        self.declare_parameter('command_joints', [''], d('command joint order (default: the checkpoint\'s '
-                                                         'actuated joints, as the bridge expects)'))
-        self.declare_parameter('on_bad_input', 'zero', d("'zero' effort or 'hold' the last command"))
-        self.declare_parameter('watchdog_timeout', 0.5, d('s without joint_states before zero effort (0=off)'))
-        self.declare_parameter('watchdog_period', 0.05, d('s between watchdog checks'))
-        self.declare_parameter('max_state_age', 0.0, d('s; states older than this vs the node clock are '
-                                                       'rejected (0=off; use with use_sim_time)'))
-        self.declare_parameter('odom_max_skew', 0.0, d('s; 0 pairs odom with joint_states of the same stamp'))
-        self.declare_parameter('observation_extras', True, d('serve actors whose observation has elements no '
-                                                             'joint_states/odom field carries, read from a '
-                                                             'simulator\'s observation_extras topic (false: '
-                                                             'refuse them, as a real robot has no such topic)'))
-        self.declare_parameter('mode', 'deterministic', d("'deterministic' or 'explore' (Gaussian noise)"))
-        self.declare_parameter('explore_sigma', 0.1, d('explore noise std, fraction of half the action range'))
-        self.declare_parameter('explore_sigma_end', -1.0, d('sigma after annealing (<0: no annealing)'))
-        self.declare_parameter('explore_anneal_steps', 0, d('commands over which sigma anneals linearly'))
-        self.declare_parameter('explore_seed', 0, d('seed of the exploration noise'))
-        self.declare_parameter('explore_warmup_steps', 0, d('explore: the first N commands are uniform random in '
-                                                            'the action box (TD3 warm-up), then actor + noise'))
-        self.declare_parameter('follow_topic', '', d('std_msgs/String topic announcing new checkpoints '
-                                                     '(e.g. /trainer/new_policy); empty = do not follow'))
-        self.declare_parameter('diagnostics_period', 1.0, d('s between /diagnostics messages'))
-        self.declare_parameter('log_throttle', 1.0, d('s between repeated log lines of one rejection reason'))
-        self.declare_parameter('env_spec_topic', 'env_spec', d('latched std_msgs/String (JSON) where a sim_bridge '
-                                                               'announces its command joint order and gears; '
-                                                               'checked against the checkpoint ("" = off)'))
-        self.declare_parameter('lockstep_resend', 0.5, ParameterDescriptor(
-            description='s; a state republished with a stamp answered at least this long ago means the bridge '
-                        'never got the answer: send the same command again, naming the stamp it answers '
-                        '(0 = never)', read_only=True))
-        self.declare_parameter('executor', 'waitset', d("'waitset' (states served straight off their wait set), "
-                                                        "'single', 'events' or 'multi' (rclpy executors)"))
-        # safety supervisor (detctl_ros/safety.py) and control-rate matching; read at configure
-        self.declare_parameter('effort_limits', [0.0], d('N·m / N per command joint (one value: every joint): '
-                                                         'efforts are clamped to +-this within the actor\'s '
-                                                         'effort range; 0 = the action spec\'s range alone'))
-        self.declare_parameter('slew_rate', [0.0], d('N·m/s per command joint (one value: every joint): the '
-                                                     'most an effort may change per second of state time; 0 = off'))
-        self.declare_parameter('soft_start', 'realtime', d("ramp efforts from zero over ramp_s after activate: "
-                                                           "'realtime' (not towards a bridge announcing lockstep, "
-                                                           "whose episodes stay exactly detctl eval's), 'always', "
-                                                           "'never'"))
-        self.declare_parameter('ramp_s', 0.5, d('s of state time the soft start takes'))
-        self.declare_parameter('stop_behaviour', 'zero', d("on deactivate, e-stop, joint guard, shutdown and bad "
-                                                           "input: 'zero' effort, or 'damping' (-damping_kd * "
-                                                           "joint velocity for damping_s, then zero)"))
-        self.declare_parameter('damping_kd', [1.0], d('N·m·s/rad (N·s/m) per command joint (one value: every '
-                                                      'joint) for stop_behaviour damping'))
-        self.declare_parameter('damping_s', 1.0, d('s the damping stop lasts before zero effort'))
-        self.declare_parameter('guard_margin', 0.5, d('rad / m: a joint this far beyond its range stops the robot '
-                                                      '(stop_behaviour, then inactive); < 0 = no joint guard'))
-        self.declare_parameter('guard_joints', [''], d('joints whose range guard_lower/guard_upper give (default: '
-                                                       'the manifest\'s joint_limits, else none, or with '
-                                                       'guard_from_env those of the env the actor was trained on)'))
-        self.declare_parameter('guard_lower', [0.0], d('lower range of each of guard_joints (rad / m)'))
-        self.declare_parameter('guard_upper', [0.0], d('upper range of each of guard_joints (rad / m)'))
-        self.declare_parameter('guard_from_env', False, d('guard the limited joints of the env the actor was trained '
-                                                          'on when neither guard_joints nor the manifest give ranges '
-                                                          '(off: some envs reset outside them, Ant-v5\'s ankles by '
-                                                          '0.52 rad)'))
-        self.declare_parameter('control_period', 0.0, d('s: the actor\'s control period; realtime states faster '
-                                                        'than it are decimated to it, slower ones flagged on '
-                                                        '/diagnostics; 0 = the manifest\'s, else its env\'s dt; '
-                                                        '< 0 = no rate matching'))
+        POLICY_NODE_PARAMS.declare(self)
+        self.params = POLICY_NODE_PARAMS.read(self)  # kept current by on_parameters_set
 
-        self.counters = RejectCounters(self.get_parameter('log_throttle').value)
+        self.counters = RejectCounters(self.params.log_throttle)
         self.latency = LatencyStats()
         self.input_rate = RateMeter(time.monotonic())
         self.command_rate = RateMeter(time.monotonic())
-        self.watchdog = Watchdog(self.get_parameter('watchdog_timeout').value)
+        self.watchdog = Watchdog(self.params.watchdog_timeout)
         self.core = None            # PolicyCore while configured
         self.active = False
         self.ready = None           # a validated Served from the loader thread, swapped in by the next state
@@ -181,7 +116,7 @@ class PolicyNode(LifecycleNode):
         self._cmd = Float64MultiArray()
         self._resend_cmd = Float64MultiArray()
         self._stop_cmd = Float64MultiArray()
-        self.resend_after = float(self.get_parameter('lockstep_resend').value)
+        self.resend_after = float(self.params.lockstep_resend)
         self.answer_t = 0.0         # monotonic time the newest stamp was answered (or last resent)
         self.resends = 0            # lockstep answers sent again (the first copy never reached the bridge)
         self.unmatched = 0          # states left unanswered: nobody subscribed to our commands yet
@@ -207,49 +142,42 @@ class PolicyNode(LifecycleNode):
         self.sub_spec = None
         self.spec_wait = None       # monotonic time states began waiting for a matched env_spec's data
         self.unspecified = 0        # states left unanswered while that env_spec was on its way
-        if self.get_parameter('env_spec_topic').value:
-            self.sub_spec = self.create_subscription(String, self.get_parameter('env_spec_topic').value,
+        if self.params.env_spec_topic:
+            self.sub_spec = self.create_subscription(String, self.params.env_spec_topic,
                                                      self.on_env_spec, ANNOUNCE_QOS)
-        follow = self.get_parameter('follow_topic').value
+        follow = self.params.follow_topic
         if follow:
             self.create_subscription(String, follow, self.on_announcement, ANNOUNCE_QOS)
         self.create_service(Trigger, '~/reload', self.on_reload)
         # e-stop: latched on the first true; false (or the service with false) clears it, then activate again
         self.create_subscription(Bool, '~/estop', self.on_estop_msg, STATE_QOS)
         self.create_service(SetBool, '~/set_estop', self.on_estop_service)
-        wall_timer(self, self.get_parameter('watchdog_period').value, self.on_watchdog)
-        wall_timer(self, self.get_parameter('diagnostics_period').value, self.publish_diagnostics)
-        self.add_on_set_parameters_callback(self.on_set_parameters)
+        wall_timer(self, self.params.watchdog_period, self.on_watchdog)
+        wall_timer(self, self.params.diagnostics_period, self.publish_diagnostics)
+        POLICY_NODE_PARAMS.bind(self, self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
 
     # ------------------------------------------------------------------------------------ lifecycle
     def on_configure(self, state):
-        path = self.get_parameter('checkpoint').value
-        mode = self.get_parameter('mode').value
-        if mode not in ('deterministic', 'explore'):
-            self.get_logger().error("mode must be 'deterministic' or 'explore', got %r" % mode)
-            return TransitionCallbackReturn.FAILURE
-        follow = self.get_parameter('follow_topic').value
+        path = self.params.checkpoint
+        mode = self.params.mode  # its choices, and soft_start's, are the table's (detctl_ros.params)
+        follow = self.params.follow_topic
         if not path and mode == 'explore' and follow:
             # a collector started before its trainer: serve the first announced checkpoint
             self.awaiting_checkpoint = True
             self.get_logger().info('explore mode without a checkpoint: waiting for the first one announced on '
                                    '%s (no commands until then)' % follow)
             return TransitionCallbackReturn.SUCCESS
-        if self.get_parameter('soft_start').value not in safety.SOFT_START:
-            self.get_logger().error('soft_start must be one of %s, got %r' % (
-                ', '.join(safety.SOFT_START), self.get_parameter('soft_start').value))
-            return TransitionCallbackReturn.FAILURE
         if not path:
             self.get_logger().error('no checkpoint: run with --ros-args -p checkpoint:=<dir> (or, in explore '
                                     'mode, -p follow_topic:=<trainer announcements>)')
             return TransitionCallbackReturn.FAILURE
         try:
             self.explore = self._make_explore(path)
-            served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
+            served = load_served(path, self.params.backend, self._command_joints(),
                                  None, self.explore, allow_extras=self._allow_extras())
-            self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
-                                   self.get_parameter('max_state_age').value,
-                                   self.get_parameter('odom_max_skew').value)
+            self.core = PolicyCore(served, self.params.on_bad_input, self.params.max_state_age,
+                                   self.params.odom_max_skew)
             self.supervisor = self._make_supervisor(served)
         except Exception as e:  # noqa: BLE001 - any load failure is reported, never a crash
             self.core = self.supervisor = None
@@ -262,7 +190,7 @@ class PolicyNode(LifecycleNode):
                 'drive a robot without them' % (len(served.obs.extra_index), served.obs.spec['elements'][
                     served.obs.extra_index[0]].get('name'), self.sub_extras.topic_name))
         self.get_logger().info('serving %s (%s, %s) -> %s' % (served.checkpoint_id, served.manifest.get('env_id'),
-                               self.get_parameter('mode').value, self.core.served.efforts.command_joints))
+                               self.params.mode, self.core.served.efforts.command_joints))
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -307,7 +235,7 @@ class PolicyNode(LifecycleNode):
         """(control period s or None, joint limits or None) the actor was trained with: the manifest's, else
         those of the env it names (made once per env; its joint limits only with guard_from_env)."""
         period, limits = manifest.get('control_period'), manifest.get('joint_limits')
-        from_env = limits is None and self.get_parameter('guard_from_env').value
+        from_env = limits is None and self.params.guard_from_env
         if (period is None or from_env) and manifest.get('env_id'):
             key = (manifest['env_id'], json.dumps(manifest.get('env_kwargs') or {}, sort_keys=True))
             if key not in self.env_facts:
@@ -326,37 +254,37 @@ class PolicyNode(LifecycleNode):
     def _make_supervisor(self, served, keep=None):
         """The supervisor for this actor's command joints from the parameters (raises on bad ones). keep: an
         older supervisor whose state carries over (the command order changed under it)."""
-        g = lambda name: self.get_parameter(name).value  # noqa: E731
+        prm = self.params
         joints = served.efforts.command_joints
         n = len(joints)
-        limits = safety.per_joint(g('effort_limits'), n, 'effort_limits')
+        limits = safety.per_joint(prm.effort_limits, n, 'effort_limits')
         if limits is not None:
             limits = np.where(limits > 0, limits, np.inf)  # 0: the action spec's range alone
         lo, hi = safety.effort_bounds(served.manifest['action_spec'], joints, limits)
         period, ranges = self._trained_facts(served.manifest)
         guard = None
-        if g('guard_margin') >= 0:
-            named = [x for x in g('guard_joints') if x]
+        if prm.guard_margin >= 0:
+            named = [x for x in prm.guard_joints if x]
             if named:
-                lower, upper = list(g('guard_lower')), list(g('guard_upper'))
+                lower, upper = list(prm.guard_lower), list(prm.guard_upper)
                 if not len(lower) == len(upper) == len(named):
                     raise ValueError('guard_joints (%d), guard_lower (%d) and guard_upper (%d) differ in length'
                                      % (len(named), len(lower), len(upper)))
                 ranges = {j: [a, b] for j, a, b in zip(named, lower, upper)}
-            guard = safety.JointGuard(ranges, g('guard_margin')) if ranges else None
-        sup = safety.Supervisor(joints, lo, hi, safety.per_joint(g('slew_rate'), n, 'slew_rate'), g('ramp_s'),
-                                g('stop_behaviour'), safety.per_joint(g('damping_kd'), n, 'damping_kd'),
-                                g('damping_s'), guard)
+            guard = safety.JointGuard(ranges, prm.guard_margin) if ranges else None
+        sup = safety.Supervisor(joints, lo, hi, safety.per_joint(prm.slew_rate, n, 'slew_rate'), prm.ramp_s,
+                                prm.stop_behaviour, safety.per_joint(prm.damping_kd, n, 'damping_kd'),
+                                prm.damping_s, guard)
         if keep is not None:
             sup.adopt(keep)
-        cp = g('control_period')
+        cp = prm.control_period
         period = period if cp == 0 else (cp if cp > 0 else None)
         if self.rate is None or period is None or self.rate.period_ns != int(round(period * 1e9)):
             self.rate = RateMatch(period) if period else None
         return sup
 
     def _soft_start_wanted(self):
-        how = self.get_parameter('soft_start').value
+        how = self.params.soft_start
         return how == 'always' or (how == 'realtime' and not self._lockstep())
 
     def _lockstep(self):
@@ -436,7 +364,7 @@ class PolicyNode(LifecycleNode):
                     self._stop_answer(stamp_ns, msg.name, msg.velocity)
             elif self.active and self.awaiting_checkpoint:
                 self._reject('no_checkpoint', 'no checkpoint announced on %s yet'
-                             % self.get_parameter('follow_topic').value, 'no')
+                             % self.params.follow_topic, 'no')
             return
         if not self.matched and not self._command_subscribed():
             # an answer now would be lost, and its stamp spent: a lockstep bridge would wait for ever (its
@@ -600,7 +528,7 @@ class PolicyNode(LifecycleNode):
         if suppressed is not None:
             more = ' (+%d similar suppressed)' % suppressed if suppressed else ''
             self.get_logger().warning('rejected state [%s]: %s -> %s effort%s' % (
-                reason, detail, outcome or self.get_parameter('on_bad_input').value, more))
+                reason, detail, outcome or self.params.on_bad_input, more))
 
     def on_watchdog(self):
         self._swap_if_ready()  # same thread as the state callback: still between two commands
@@ -626,25 +554,24 @@ class PolicyNode(LifecycleNode):
 
     # ------------------------------------------------------------------------------------ hot reload
     def _allow_extras(self):
-        return bool(self.get_parameter('observation_extras').value)
+        return bool(self.params.observation_extras)
 
     def _command_joints(self):
-        j = [x for x in self.get_parameter('command_joints').value if x] or self.sim_command_joints
+        j = [x for x in self.params.command_joints if x] or self.sim_command_joints
         if not j and self.core is not None:
             j = self.core.served.efforts.command_joints
         return j or None
 
     def _make_explore(self, path):
-        if self.get_parameter('mode').value != 'explore':
+        if self.params.mode != 'explore':
             return None
         from policies.checkpoint import load_manifest
         spec = load_manifest(resolve_checkpoint(path))['action_spec']
-        end = self.get_parameter('explore_sigma_end').value
-        sigma = self.get_parameter('explore_sigma').value
+        end = self.params.explore_sigma_end
+        sigma = self.params.explore_sigma
         return ExplorationNoise(spec['low'], spec['high'], sigma, end if end >= 0 else sigma,
-                                self.get_parameter('explore_anneal_steps').value,
-                                self.get_parameter('explore_seed').value,
-                                self.get_parameter('explore_warmup_steps').value)
+                                self.params.explore_anneal_steps, self.params.explore_seed,
+                                self.params.explore_warmup_steps)
 
     def request_reload(self, path, why):
         self._loads.put((path, why))
@@ -661,7 +588,7 @@ class PolicyNode(LifecycleNode):
             try:
                 if self.explore is None:  # explore mode started without a checkpoint: the noise is made
                     self.explore = self._make_explore(path)  # from the first one's action box
-                served = load_served(path, self.get_parameter('backend').value, self._command_joints(),
+                served = load_served(path, self.params.backend, self._command_joints(),
                                      self.seen_joints, self.explore, self.last_obs, self._allow_extras())
                 probs = bridge_spec_problems(self.sim_spec, served.manifest)[1] if self.sim_spec else []
                 if probs:
@@ -683,9 +610,8 @@ class PolicyNode(LifecycleNode):
         if self.ready is served:  # a newer one the loader may have set meanwhile stays for the next turn
             self.ready = None
         if self.core is None:  # the first checkpoint of an explorer that started without one
-            self.core = PolicyCore(served, self.get_parameter('on_bad_input').value,
-                                   self.get_parameter('max_state_age').value,
-                                   self.get_parameter('odom_max_skew').value)
+            self.core = PolicyCore(served, self.params.on_bad_input, self.params.max_state_age,
+                                   self.params.odom_max_skew)
             try:
                 self.supervisor = self._make_supervisor(served)
             except ValueError as e:  # parameters that cannot apply to this actor: it is not served
@@ -729,16 +655,18 @@ class PolicyNode(LifecycleNode):
                     self.last_reload = 'refused %s: %s' % (p.value, '; '.join(probs))
                     return SetParametersResult(successful=False, reason='; '.join(probs))
                 self.request_reload(p.value, 'parameter')
-            elif p.name in ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period', 'observation_extras',
-                            'diagnostics_period') and self.core is not None:
+            elif p.name in READ_AT_CONFIGURE and self.core is not None:
                 return SetParametersResult(successful=False, reason='%s is read at configure; cleanup and '
                                            'configure again to change it' % p.name)
-            elif p.name == 'watchdog_timeout':
-                self.watchdog.timeout = float(p.value)
         return SetParametersResult(successful=True)
 
+    def on_parameters_set(self, params):
+        """An accepted change: the typed parameters follow it (the rest are read where they are used)."""
+        self.params = POLICY_NODE_PARAMS.updated(self.params, params)
+        self.watchdog.timeout = self.params.watchdog_timeout
+
     def on_reload(self, request, response):
-        path = self.get_parameter('checkpoint').value
+        path = self.params.checkpoint
         if self.core is None and not (self.awaiting_checkpoint and path):
             response.success, response.message = False, 'not configured' if not self.awaiting_checkpoint else \
                 'no checkpoint set yet (waiting for an announcement)'
@@ -770,7 +698,7 @@ class PolicyNode(LifecycleNode):
             self.matched = False  # its command subscription is a new one: wait until it matched us
             self.get_logger().info('the simulator restarted (session %s -> %s): stamps start again'
                                    % (old, doc.get('session')))
-        if self.supervisor is not None and self._lockstep() and self.get_parameter('soft_start').value == 'realtime':
+        if self.supervisor is not None and self._lockstep() and self.params.soft_start == 'realtime':
             self.supervisor.cancel_ramp()  # a lockstep episode stays exactly detctl eval's
         self._check_sim_spec()
 
@@ -779,7 +707,7 @@ class PolicyNode(LifecycleNode):
             return
         served = self.core.served
         cj, probs = bridge_spec_problems(self.sim_spec, served.manifest)
-        explicit = [x for x in self.get_parameter('command_joints').value if x]
+        explicit = [x for x in self.params.command_joints if x]
         if cj and not probs and cj != served.efforts.command_joints:
             if explicit:
                 probs.append('command_joints parameter %s != simulator order %s' % (explicit, cj))
@@ -823,7 +751,7 @@ class PolicyNode(LifecycleNode):
         vals = {
             'checkpoint': served.checkpoint_id if served else '',
             'checkpoint_path': getattr(served, 'path', '') if served else '',
-            'mode': self.get_parameter('mode').value,
+            'mode': self.params.mode,
             'input_rate_hz': '%.1f' % self.input_rate.rate(now),
             'command_rate_hz': '%.1f' % self.command_rate.rate(now),
             'latency_p50_us': '%.1f' % (self.latency.percentile(50) * 1e6),
@@ -869,7 +797,7 @@ def start(node):
     """autostart: configure + activate. False when configure failed (a plain `ros2 run` with a bad
     checkpoint must fail visibly, not idle unconfigured); with autostart:=false the node stays up and
     waits for a configure transition instead."""
-    if node.get_parameter('autostart').value:
+    if node.params.autostart:
         if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             return False
         node.trigger_activate()
@@ -905,8 +833,13 @@ def main(args=None):
     stop = init_with_stop_flag(args)
     import torch
     torch.set_num_threads(1)  # deterministic, and the control loop must not fight torch's thread pool
-    node = PolicyNode()
-    kind = node.get_parameter('executor').value
+    try:
+        node = PolicyNode()
+    except ParamError as e:  # a value outside its choices or range: one clear line, exit 2
+        print('policy_node: error: %s' % e, file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    kind = node.params.executor
     executor = make_executor(kind)
     executor.add_node(node)
     if not start(node):

@@ -22,6 +22,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
 from detctl_ros import policy_node
+from detctl_ros.params import ParamError
 from detctl_ros.sim_bridge_node import SimBridgeNode, spin_lockstep
 from detctl_ros.spin import init_with_stop_flag, spin
 from sim_bridge import spec as S
@@ -32,14 +33,19 @@ def main(args=None):
     import torch
     torch.set_num_threads(1)
     # The policy first, so it is serving before the bridge publishes its first state.
-    policy = policy_node.PolicyNode()
+    try:
+        policy = policy_node.PolicyNode()
+    except ParamError as e:  # a parameter outside its choices or range
+        print(f'sim_policy: error: {e}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
     executor = SingleThreadedExecutor()
     executor.add_node(policy)
     if not policy_node.start(policy):
         return policy_node.abandon(policy)
     try:
         bridge = SimBridgeNode()
-    except S.SpecError as e:
+    except (S.SpecError, ParamError) as e:
         print(f'sim_policy: error: {e}', file=sys.stderr, flush=True)
         return policy_node.abandon(policy)
     executor.add_node(bridge)

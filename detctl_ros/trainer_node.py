@@ -23,13 +23,13 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, String
 
 from detctl_ros import transition_msg
 from detctl_ros.spin import init_with_stop_flag, wall_timer
+from detctl_ros.trainer_node_params import TRAINER_NODE_PARAMS
 from detctl_ros.policy_logic import RateMeter, RejectCounters
 
 # Latched like policy_node's ANNOUNCE_QOS, so an explorer started later still gets the newest actor.
@@ -56,63 +56,40 @@ class TrainerNode(Node):
 
     def __init__(self):
         super().__init__('trainer')
-        ro = lambda text: ParameterDescriptor(description=text, read_only=True)  # noqa: E731
-        self.declare_parameter('env', '', ro('Gymnasium env id the bridges simulate (networks, manifest)'))
-        self.declare_parameter('env_kwargs', '{}', ro('JSON object of gym.make keyword arguments'))
-        self.declare_parameter('algo', 'td3', ro("'td3' or 'ddpg' (every trick flag via `set`)"))
-        self.declare_parameter('config', '', ro('YAML file or packaged profile name (as detctl train --config)'))
-        self.declare_parameter('set', [''], ro("config overrides, e.g. ['hidden=[64,64]', 'batch_size=128']"))
-        self.declare_parameter('seed', 0, ro('seed of the networks and replay sampling'))
-        self.declare_parameter('sources', [''], ro("bridge namespaces, e.g. ['/env0', '/env1']"))
-        self.declare_parameter('run_dir', '', ro('output folder (default runs/<env>/trainer-<algo>-s<seed>)'))
-        self.declare_parameter('utd', -1.0, ro('updates per received transition (<0: gradient_steps/train_every)'))
-        self.declare_parameter('learning_starts', -1, ro('transitions before the first update (<0: config)'))
-        self.declare_parameter('checkpoint_every', 1000, ro('updates between announced actor checkpoints'))
-        self.declare_parameter('keep_checkpoints', 5, ro('actor checkpoints kept on disk (0 = all)'))
-        self.declare_parameter('persist_period', 30.0, ro('s between learner-state persists (0 = only on exit)'))
-        self.declare_parameter('bags', [''], ro('MCAP bags (detctl record) whose transitions fill replay first '
-                                                '(fresh start only; sources named bag:<namespace>)'))
-        self.declare_parameter('resume', True, ro('resume from run_dir/learner when it exists'))
-        self.declare_parameter('max_updates', 0, ro('stop after this many updates: final checkpoint, exit (0=never)'))
-        self.declare_parameter('max_update_lag', 0, ro(
-            'simulated sources: pause the bridges (their pause service) while more updates than this are owed, '
-            'resume at half, so the update-to-data ratio holds on a busy CPU (0 = never pause: live robots)'))
-        self.declare_parameter('queue_depth', 10000, ro('keep-last depth of the transitions subscriptions'))
-        self.declare_parameter('diagnostics_period', 1.0, ro('s between /diagnostics messages'))
-        self.declare_parameter('log_throttle', 1.0, ro('s between repeated log lines of one rejection reason'))
-        p = lambda name: self.get_parameter(name).value  # noqa: E731
+        TRAINER_NODE_PARAMS.declare(self)  # all read-only: read once, here
+        prm = self.params = TRAINER_NODE_PARAMS.read(self)
 
         from policies.config import load_config
         from policies.online import OnlineLearner
-        env = p('env')
+        env = prm.env
         if not env:
             raise ValueError('no env: run with --ros-args -p env:=<Gymnasium id the bridges run>')
-        cfg = load_config(p('algo'), env, p('config') or None, [s for s in p('set') if s])
-        cfg['seed'] = int(p('seed'))
-        cfg['env_kwargs'] = json.loads(p('env_kwargs') or '{}')
-        if p('learning_starts') >= 0:
-            cfg['learning_starts'] = int(p('learning_starts'))
-        self.run_dir = os.path.abspath(p('run_dir') or os.path.join('runs', env, 'trainer-%s-s%d' % (
-            p('algo'), cfg['seed'])))
+        cfg = load_config(prm.algo, env, prm.config or None, [s for s in prm.set if s])
+        cfg['seed'] = int(prm.seed)
+        cfg['env_kwargs'] = json.loads(prm.env_kwargs or '{}')
+        if prm.learning_starts >= 0:
+            cfg['learning_starts'] = int(prm.learning_starts)
+        self.run_dir = os.path.abspath(prm.run_dir or os.path.join('runs', env, 'trainer-%s-s%d' % (
+            prm.algo, cfg['seed'])))
         cfg.update(run_dir=self.run_dir, command=' '.join(sys.argv), mode='online')
-        self.learner = OnlineLearner(cfg, utd=p('utd') if p('utd') >= 0 else None)
+        self.learner = OnlineLearner(cfg, utd=prm.utd if prm.utd >= 0 else None)
         self.state_dir = os.path.join(self.run_dir, 'learner')
         self.ckpt_dir = os.path.join(self.run_dir, 'checkpoints')
-        self.checkpoint_every = max(1, int(p('checkpoint_every')))
-        self.keep_checkpoints = int(p('keep_checkpoints'))
-        self.persist_period = float(p('persist_period'))
-        self.max_updates = int(p('max_updates'))
-        if p('resume') and os.path.exists(os.path.join(self.state_dir, 'manifest.json')):
+        self.checkpoint_every = max(1, int(prm.checkpoint_every))
+        self.keep_checkpoints = int(prm.keep_checkpoints)
+        self.persist_period = float(prm.persist_period)
+        self.max_updates = int(prm.max_updates)
+        if prm.resume and os.path.exists(os.path.join(self.state_dir, 'manifest.json')):
             self.learner.restore(self.state_dir)
             self.get_logger().info('resumed from %s: %d transitions in replay, %d updates, %d received' % (
                 self.state_dir, len(self.learner.buffer), self.learner.updates, self.learner.inserted))
-        elif [b for b in p('bags') if b]:
-            self.prefill([b for b in p('bags') if b])
+        elif [b for b in prm.bags if b]:
+            self.prefill([b for b in prm.bags if b])
 
         # Callbacks only unpack + check and queue; the learner thread owns replay and agent, so an update
         # never delays a callback and the DDS reader queue never fills while we learn.
         self.queue = collections.deque()
-        self.throttle = RejectCounters(p('log_throttle'))
+        self.throttle = RejectCounters(prm.log_throttle)
         self.rates = {}
         self.update_rate = RateMeter(time.monotonic())
         self.last_checkpoint = ''
@@ -123,8 +100,8 @@ class TrainerNode(Node):
         self.announce_pub = self.create_publisher(String, '~/new_policy', ANNOUNCE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                         depth=int(p('queue_depth')))
-        self.sources = [s for s in p('sources')] or ['']
+                         depth=int(prm.queue_depth))
+        self.sources = [s for s in prm.sources] or ['']
         subs = {}
         for src in self.sources:
             topic = transitions_topic(src)
@@ -139,8 +116,8 @@ class TrainerNode(Node):
         # its predecessor's last acknowledgement at once, instead of being held back by it until ack_timeout
         self.acks.key = '%s#%s' % (self.get_fully_qualified_name(), ack_key_suffix(self.run_dir))
         wall_timer(self, 0.1, self.acks.beat)
-        wall_timer(self, p('diagnostics_period'), self.publish_diagnostics)
-        self.max_update_lag = int(p('max_update_lag'))
+        wall_timer(self, prm.diagnostics_period, self.publish_diagnostics)
+        self.max_update_lag = int(prm.max_update_lag)
         self.paced, self.pauses = False, 0
         if self.max_update_lag > 0:
             from std_srvs.srv import Trigger

@@ -1,72 +1,57 @@
 #!/usr/bin/env python3
 """The parameter table of each node's reference page (docs/sim_bridge.md, docs/policy_node.md,
-docs/trainer_node.md), read from the node's declare_parameter calls (name, default, description), so the docs
-list every parameter a node declares. test/test_docs.py checks they agree.
+docs/trainer_node.md), written from the table the node declares its parameters from (detctl_ros.params: name,
+type, default, range or choices, read-only, description). test/test_docs.py checks the pages agree.
 
 Usage: .venv/bin/python scripts/param_table.py           (print the tables)
        .venv/bin/python scripts/param_table.py --write   (replace them in the pages, between the markers)
 """
-import ast
+import importlib
 import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-NODES = [('sim_bridge', 'detctl_ros/sim_bridge_node.py'), ('policy_node', 'detctl_ros/policy_node.py'),
-         ('trainer_node', 'detctl_ros/trainer_node.py')]
+sys.path.insert(0, ROOT)
+# (node, the node's source, the module holding its table, the table's name)
+NODES = [('sim_bridge', 'detctl_ros/sim_bridge_node.py', 'detctl_ros.sim_bridge_params', 'SIM_BRIDGE_PARAMS'),
+         ('policy_node', 'detctl_ros/policy_node.py', 'detctl_ros.policy_node_params', 'POLICY_NODE_PARAMS'),
+         ('trainer_node', 'detctl_ros/trainer_node.py', 'detctl_ros.trainer_node_params', 'TRAINER_NODE_PARAMS')]
 # Each node's reference page, where its table sits between the markers.
-DOCS = {name: os.path.join(ROOT, 'docs', name + '.md') for name, _ in NODES}
+DOCS = {name: os.path.join(ROOT, 'docs', name + '.md') for name, _, _, _ in NODES}
 BEGIN, END = '<!-- param_table.py: begin -->', '<!-- param_table.py: end -->'
 
 
-def _description(call):
-    """The description of a descriptor argument: d('...'), ro('...') or ParameterDescriptor(description=...)."""
-    if not isinstance(call, ast.Call):
-        return ''
-    for kw in call.keywords:
-        if kw.arg == 'description' and isinstance(kw.value, ast.Constant):
-            return kw.value.value
-    if call.args and isinstance(call.args[0], ast.Constant) and isinstance(call.args[0].value, str):
-        return call.args[0].value
-    return ''
+def params_of(node):
+    """The node's ParamTable."""
+    _, module, name = _entry(node)
+    return getattr(importlib.import_module(module), name)
 
 
-def declare_calls(tree):
-    """Every `<x>.declare_parameter(...)` / `<x>.declare_parameters(...)` call in a module's AST."""
-    return [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
-            and n.func.attr in ('declare_parameter', 'declare_parameters')]
+def _entry(node):
+    return {n: rest for n, *rest in NODES}[node]
 
 
-def parameters(path):
-    """[(name, default source text, description)] in declaration order. Only the one-parameter form with a
-    literal name is read (all this package uses; test_docs checks no other form appears)."""
-    src = open(os.path.join(ROOT, path)).read()
-    out = []
-    for node in declare_calls(ast.parse(src)):
-        if node.func.attr != 'declare_parameter':
-            continue
-        args = list(node.args) + [None] * 3
-        kw = {k.arg: k.value for k in node.keywords}
-        name, value, descriptor = args[0] or kw.get('name'), args[1] or kw.get('value'), args[2] or kw.get('descriptor')
-        if not (isinstance(name, ast.Constant) and isinstance(name.value, str)):
-            continue
-        if value is None:
-            default = 'none'
-        else:
-            try:
-                ast.literal_eval(value)
-                default = ast.get_source_segment(src, value)
-            except ValueError:  # e.g. the bridge's joints: the model's, known at start
-                default = 'from the model'
-        out.append((node.lineno, name.value, default, _description(descriptor)))
-    return [p[1:] for p in sorted(out)]
+def _cell(text):
+    return text.replace('|', '\\|')
+
+
+def _rule(p):
+    """The range or choices cell."""
+    if p.choices:
+        return ', '.join('`%s`' % c for c in p.choices)
+    return '`%s`' % p.range_text() if p.range is not None else ''
 
 
 def table(node):
     """The markdown lines of one node's parameter table."""
-    path = dict(NODES)[node]
-    lines = ['Declared in `%s`.' % path, '', '| parameter | default | meaning |', '|---|---|---|']
-    for pname, default, desc in parameters(path):
-        lines.append('| `%s` | `%s` | %s |' % (pname, default.replace('|', '\\|'), desc.replace('|', '\\|')))
+    source, module, name = _entry(node)
+    lines = ['Declared by `%s` from `%s` (`%s`); read-only ones are set at start only.'
+             % (source, name, module.replace('.', '/') + '.py'),
+             '', '| parameter | type | default | range / choices | read-only | meaning |', '|---|---|---|---|---|---|']
+    for p in params_of(node):
+        default = p.default_doc or '`%s`' % repr(p.default)
+        lines.append('| `%s` | %s | %s | %s | %s | %s |' % (p.name, p.type, _cell(default), _cell(_rule(p)),
+                                                          'yes' if p.read_only else '', _cell(p.description)))
     return lines
 
 
@@ -87,7 +72,7 @@ def documented(node):
 
 
 if __name__ == '__main__':
-    for node, _ in NODES:
+    for node, *_ in NODES:
         if '--write' in sys.argv[1:]:
             write(node)
         else:

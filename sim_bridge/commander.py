@@ -34,6 +34,7 @@ class CommanderGate:
         self.refused = {}         # gid -> commands refused from it
         self.events = []          # lines for the node to log (it empties the list)
         self.provisional = {}     # gid -> graph looks left: admitted before discovery showed it
+        self.unnamed_refusals = {}  # gid -> graph looks left: refused before discovery named it (logged then)
 
     def node_of(self, gid) -> str:
         return self.publishers.get(gid, '?')
@@ -65,12 +66,23 @@ class CommanderGate:
             for gid, node in new:
                 self.events.append('another publisher on the command topic: %s (its commands are refused; '
                                    'the commander is %s)' % (node, self.node_of(self.commander)))
+            self._name_refusals()
             return
         candidates = [g for g, n in self.publishers.items() if names_node(self.name, n)]
         if len(candidates) == 1 or (candidates and not self.tied and not new):
             self._choose(candidates[0])
         elif candidates:
             self.tied = set(candidates)
+        self._name_refusals()
+
+    def _name_refusals(self):
+        """A publisher refused before the graph showed it is logged once the graph names it (or, if it never
+        does, after PROVISIONAL_LOOKS looks, as '?'), so the log says who was refused."""
+        for gid in list(self.unnamed_refusals):
+            self.unnamed_refusals[gid] -= 1
+            if gid in self.publishers or self.unnamed_refusals[gid] <= 0:
+                del self.unnamed_refusals[gid]
+                self._refusal_line(gid)
 
     def _choose(self, gid):
         self.commander = gid
@@ -108,8 +120,14 @@ class CommanderGate:
         n = self.refused.get(gid, 0)
         self.refused[gid] = n + 1
         if n == 0:
-            self.events.append('refusing effort commands from %s: the commander is %s' % (
-                self.node_of(gid), self.node_of(self.commander) if self.commander else 'not matched yet'))
+            if gid in self.publishers:
+                self._refusal_line(gid)
+            else:
+                self.unnamed_refusals[gid] = self.PROVISIONAL_LOOKS
+
+    def _refusal_line(self, gid):
+        self.events.append('refusing effort commands from %s: the commander is %s' % (
+            self.node_of(gid), self.node_of(self.commander) if self.commander else 'not matched yet'))
 
     @property
     def refused_total(self) -> int:

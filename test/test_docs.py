@@ -1,4 +1,4 @@
-"""The documentation lists what the code declares (pure text checks, no ROS)."""
+"""The documentation lists what the code declares (text checks, no ROS graph)."""
 import os
 import sys
 
@@ -8,20 +8,24 @@ import param_table  # noqa: E402 - importable once sys.path names scripts/
 
 
 def test_parameter_tables_in_the_node_pages_match_the_nodes():
-    """Every declare_parameter of the three nodes is in its page (docs/<node>.md) with its default and
-    description: regenerate with `scripts/param_table.py --write` after adding or changing one."""
-    for node, _ in param_table.NODES:
+    """Every parameter of the three nodes' tables is in its page (docs/<node>.md) with its type, default, range or
+    choices and description: regenerate with `scripts/param_table.py --write` after adding or changing one."""
+    for node, *_ in param_table.NODES:
         assert param_table.documented(node) == param_table.table(node), param_table.DOCS[node]
 
 
-def test_parameter_extraction_sees_every_declared_parameter():
-    """The table reads the calls themselves: each node file's declare_parameter count matches."""
+def test_nodes_declare_their_parameters_from_their_tables_only():
+    """A node declares no parameter of its own (no declare_parameter call in its source): all come from its one
+    table, so the table, the page and `ros2 param list` name the same parameters, each with a description."""
     import ast
-    for _, path in param_table.NODES:
-        calls = param_table.declare_calls(ast.parse(open(os.path.join(ROOT, path)).read()))
-        names = [name for name, _, _ in param_table.parameters(path)]
-        assert len(names) == len(calls) == len(set(names)), path  # one literal-named parameter a call
-        assert all(desc for _, _, desc in param_table.parameters(path)), path  # each has a description
+    for node, source, _, _ in param_table.NODES:
+        tree = ast.parse(open(os.path.join(ROOT, source)).read())
+        calls = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+                 and n.func.attr in ('declare_parameter', 'declare_parameters')]
+        assert not calls, '%s declares parameters outside its table, lines %s' % (source, calls)
+        table = param_table.params_of(node)
+        assert len(table.names) > 10 and len(set(table.names)) == len(table.names), node
+        assert all(p.description for p in table), node
 
 
 PAGES = ['README.md', 'RESULTS.md', 'benchmarks/README.md'] + sorted(

@@ -9,11 +9,8 @@ LAUNCH = os.path.join(REPO, 'launch', 'detctl.launch.py')
 sys.path.insert(0, os.path.join(REPO, 'scripts'))
 import param_table  # noqa: E402  (the declared parameters, read as the node pages' tables are)
 
-NODE_FILES = dict(param_table.NODES)
-
-
 def _declared(exe):
-    return {name for name, _, _ in param_table.parameters(NODE_FILES[exe])} | {'use_sim_time'}
+    return set(param_table.params_of(exe).names) | {'use_sim_time'}
 
 
 def test_launch_file_uses_installed_executables_and_declared_parameters():

@@ -192,7 +192,8 @@ def test_same_bytes_in_other_processes_and_onnx_within_tolerance(served, referen
     from policies.export import export_onnx
     export_onnx(ckpt, os.path.join(ckpt, 'actor.onnx'))
     r = reference
-    twin = Proc('policy_node', {**EXACT, 'checkpoint': ckpt}, str(tmp_path), name='twin', ros_args=['-r', '__ns:=/twin'])
+    twin = Proc('policy_node', {**EXACT, 'checkpoint': ckpt}, str(tmp_path), name='twin',
+                ros_args=['-r', '__ns:=/twin'])
     onnx = Proc('policy_node', {**EXACT, 'checkpoint': ckpt, 'backend': 'onnx'}, str(tmp_path), name='onnx',
                 ros_args=['-r', '__ns:=/onnx'])
     try:
@@ -258,9 +259,10 @@ def test_explore_without_checkpoint_serves_the_first_announcement_after_a_unifor
     from detctl_ros.policy_logic import EffortMapper, ExplorationNoise
     r = reference
     spec = r['actor'].manifest['action_spec']
-    proc = Proc('policy_node', {**EXACT, 'mode': 'explore', 'explore_sigma': 0.2, 'explore_seed': 9, 'explore_warmup_steps': 2,
-                                'follow_topic': '/pn_test0/new_policy', 'diagnostics_period': 0.25,
-                                'log_throttle': 0.2}, str(tmp_path), name='explore0', ros_args=['-r', '__ns:=/explore0'])
+    proc = Proc('policy_node', {**EXACT, 'mode': 'explore', 'explore_sigma': 0.2, 'explore_seed': 9,
+                                'explore_warmup_steps': 2, 'follow_topic': '/pn_test0/new_policy',
+                                'diagnostics_period': 0.25, 'log_throttle': 0.2}, str(tmp_path), name='explore0',
+                ros_args=['-r', '__ns:=/explore0'])
     probe = Probe('probe_explore0', node='/explore0/policy_node', ns='/explore0/')
     try:
         probe.wait_for_node()
@@ -372,7 +374,8 @@ def test_an_actor_needing_observation_extras_on_a_robot_without_them_gets_zero_n
     from nav_msgs.msg import Odometry
     from sim_bridge import spec as S
     hum = ckpt_for(tmp_path_factory, 'Humanoid-v5')
-    refused = Proc('policy_node', {**EXACT, 'checkpoint': hum, 'observation_extras': False}, str(tmp_path), name='refused')
+    refused = Proc('policy_node', {**EXACT, 'checkpoint': hum, 'observation_extras': False}, str(tmp_path),
+                   name='refused')
     assert refused.p.wait(60) == 2 and 'not observable on joint_states/odom' in refused.text(), refused.text()
     proc = Proc('policy_node', {**EXACT, 'checkpoint': hum, 'watchdog_timeout': 0.5, 'diagnostics_period': 0.25},
                 str(tmp_path))
@@ -445,8 +448,8 @@ def test_package_uri_checkpoints_at_configure_and_on_hot_reload(ckpt, reference,
     amap = ActionMap(shipped.manifest['action_spec'])
     obs = np.concatenate([r['pos'][1:], r['vel']])  # Hopper-v5's observation of the reference state
     want = np.clip(amap.ctrl_to_effort(shipped.act(obs)), amap.effort_lo, amap.effort_hi)
-    proc = Proc('policy_node', {**EXACT, 'checkpoint': 'package://detctl_ros/actors/Hopper-v5', 'diagnostics_period': 0.25},
-                str(tmp_path))
+    proc = Proc('policy_node', {**EXACT, 'checkpoint': 'package://detctl_ros/actors/Hopper-v5',
+                                'diagnostics_period': 0.25}, str(tmp_path))
     probe = Probe('probe_package_uri')
     try:
         probe.wait_for_node()

@@ -164,6 +164,22 @@ def test_commander_gate_first_matched_named_and_refusals():
     tie.update([(b'a', '/a'), (b'b', '/b')])  # two at once: whichever commands first
     assert tie.commander is None and tie.admit(b'b') == 'commander' and tie.admit(b'a') == 'other'
 
+    late = CommanderGate()
+    late.update([(b'p', '/policy_node')])
+    assert late.admit(b'r') == 'unknown' and not late.admit_unknown(b'r')  # refused before discovery named it
+    assert not any(line.startswith('refusing') for line in late.events)
+    late.update([(b'p', '/policy_node'), (b'r', '/rogue')])
+    assert [line for line in late.events if line.startswith('refusing')] == [
+        'refusing effort commands from /rogue: the commander is /policy_node']  # named once the graph shows it
+    late.update([(b'p', '/policy_node'), (b'r', '/rogue')])
+    assert sum(line.startswith('refusing') for line in late.events) == 1
+    ghost = CommanderGate()
+    ghost.update([(b'p', '/policy_node')])
+    ghost.admit_unknown(b'g')
+    for _ in range(CommanderGate.PROVISIONAL_LOOKS):
+        ghost.update([(b'p', '/policy_node')])
+    assert sum(line.startswith('refusing effort commands from ?') for line in ghost.events) == 1
+
     early = CommanderGate()
     assert early.admit(b'x') == 'unknown' and early.admit_unknown(b'x')  # before discovery showed it
     early.update([])

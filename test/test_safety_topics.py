@@ -20,7 +20,7 @@ KD = 1.5
 
 
 @pytest.fixture(scope='module')
-def robot(reference):
+def robot(reference):  # noqa: F811 -- the imported fixture, requested by name
     """The Hopper of test_policy_node_topics' reference with joints moving, and the efforts the actor gives it."""
     from sim_bridge.spec import ActionMap
     actor, pos, vel = reference['actor'], reference['pos'], reference['vel'].copy()
