@@ -7,6 +7,9 @@ updates), one update per env step after `--learning-starts` uniform random steps
 both sides: the reference then trains every step, and the number of updates per env step is the same), the same
 torch thread count and the same number of env steps. Each run is its own subprocess.
 
+Ours runs twice: `ours` with the fast update path (policies/td7_fast.py; fp32 here, bf16 on AMX hosts, as
+fast_path=auto picks) and `ours-plain` with the plain torch update (fast_path=off).
+
 Reported per run: steady env steps/s (wall) and per CPU-second, update-only rate on a full buffer, and the
 update-only rate as a % of the fp32 matmul ceiling measured in the same invocation at the update's shapes
 (FLOPs counted by `update_flops`). Per-CPU-second figures are the ones to compare on a shared machine.
@@ -23,9 +26,13 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_td3_hopper import _time_updates  # noqa: E402 -- the sibling benchmark's update timer
 
 ENV_ID = 'Hopper-v5'
 OBS, ACT, H, ZS, BATCH = 11, 3, 256, 256, 256
+# ours: the fast update path (fast_path=auto: fp32 here, bf16 on AMX hosts); ours-plain: the plain torch update
+RUNS = ('reference', 'ours-plain', 'ours')
 
 
 def update_flops(obs=OBS, act=ACT, h=H, zs=ZS, batch=BATCH, policy_delay=2):
@@ -64,14 +71,6 @@ class Clock:
                 'updates_per_s': (ue - uw) / (te - tw)}
 
 
-def _time_updates(fn, n):
-    fn()
-    t, c = time.perf_counter(), time.process_time()
-    for _ in range(n):
-        fn()
-    return n / (time.perf_counter() - t), n / (time.process_time() - c)
-
-
 def child_reference(args):
     """The adapter: Gymnasium's step/reset API around the reference agent (it was written for old gym)."""
     import gymnasium as gym
@@ -101,7 +100,7 @@ def child_reference(args):
     return out
 
 
-def child_ours(args):
+def child_ours(args, fast_path='auto'):
     import torch
     torch.set_num_threads(args.threads)
     from policies import td7
@@ -110,7 +109,7 @@ def child_ours(args):
         'learning_starts=%d' % args.learning_starts, 'policy_checkpoints=false', 'threads=%d' % args.threads,
         'eval_every=%d' % (10 * args.total), 'eval_episodes=1', 'checkpoint_every=%d' % (10 * args.total),
         'save_replay=false', 'tensorboard=false', 'progress=false', 'keep_best=false',
-        'total_steps=%d' % args.total, 'buffer_size=%d' % args.total])
+        'total_steps=%d' % args.total, 'buffer_size=%d' % args.total, 'fast_path=%s' % fast_path])
     clock = Clock(args.learning_starts, args.warmup, args.steps)
     seen = {}
 
@@ -159,7 +158,8 @@ def child_ceiling(args):
 
 
 def child(args):
-    out = {'reference': child_reference, 'ours': child_ours, 'ceiling': child_ceiling}[args.child](args)
+    out = {'reference': child_reference, 'ours': child_ours, 'ours-plain': lambda a: child_ours(a, 'off'),
+           'ceiling': child_ceiling}[args.child](args)
     print('RESULT ' + json.dumps(out), flush=True)
 
 
@@ -201,7 +201,7 @@ def main():
     everything = {'flops_per_update': flops, 'args': vars(args), 'runs': {}}
     for threads in args.threads:
         ceil = run_child(args, 'ceiling', threads)
-        runs = {name: run_child(args, name, threads) for name in ('reference', 'ours')}
+        runs = {name: run_child(args, name, threads) for name in RUNS}
         everything['runs'][threads] = {'ceiling': ceil, **runs}
         # the ceiling at the update's mix of shapes: the slower of its two product shapes (conservative)
         ceiling_updates = min(ceil.values()) * 1e9 / flops
@@ -211,7 +211,7 @@ def main():
         print('%-10s %8s %6s %9s %6s %9s %6s %10s %6s %7s' % (
             'run', 'steps/s', 'x ref', 'st/cpu-s', 'x ref', 'upd/cpu-s', 'x ref', 'upd/s wall', '%ceil', 'LAP ms'))
         ref = runs['reference']
-        for name in ('reference', 'ours'):
+        for name in RUNS:
             r = runs[name]
             pct = 100 * r['update_only_per_cpu_s'] * threads / ceiling_updates
             print('%-10s %8.1f %5.2fx %9.1f %5.2fx %9.1f %5.2fx %10.1f %5.0f%% %7s' % (
