@@ -13,6 +13,13 @@ the trainer received.
     .venv/bin/python benchmarks/bench_trainer_ingest.py --bridges 1 4 --seconds 30
     .venv/bin/python benchmarks/bench_trainer_ingest.py --flood --bridges 1 4 --seconds 15
 
+As a soak (--sample-every): the trainer's RSS, replay size and update count sampled through a long window;
+reported are its RSS growth beyond what the replay's new rows take and the update rate in the first vs the
+last 10 % of the window:
+
+    .venv/bin/python benchmarks/bench_trainer_ingest.py --bridges 4 --seconds 1800 --sample-every 30 \\
+        --json results/fleet/trainer_soak.json
+
 Measured 2026-12-14 on this 2-core machine, shared with other jobs (1-min load 7-12), InvertedPendulum-v5,
 TD3 64-64 batch 128 at utd 1:
 - loop, 1 bridge: 532 transitions/s, 0 lost, 162 updates/s while ingesting (trainer 64 % of a core);
@@ -46,6 +53,46 @@ def cpu_seconds(pid):
     with open('/proc/%d/stat' % pid) as f:
         fields = f.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def rss_mb(pid):
+    with open('/proc/%d/status' % pid) as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+
+def replay_row_bytes():
+    """Bytes one transition takes in the trainer's replay (its arrays are allocated zeroed, so a row becomes
+    resident when it is first written)."""
+    from policies.buffers import ReplayBuffer
+    obs_dim, act_dim = 4, 1  # InvertedPendulum-v5
+    b = ReplayBuffer(1, obs_dim, act_dim)
+    return sum(v.nbytes for v in vars(b).values() if hasattr(v, 'nbytes') and getattr(v, 'ndim', 0) >= 1)
+
+
+def soak_summary(samples):
+    """The trainer over a long window: RSS growth beyond what the replay's new rows take, and the update rate
+    in the first vs the last 10 % of the window."""
+    import numpy as np
+    t = np.array([x['t'] for x in samples], float)
+    total = t[-1]
+    first = [x for x in samples if x['t'] <= 0.1 * total + 1e-9]
+    last = [x for x in samples if x['t'] >= 0.9 * total - 1e-9]
+
+    def rate(part):
+        return (part[-1]['updates'] - part[0]['updates']) / (part[-1]['t'] - part[0]['t']) if len(part) > 1 and \
+            part[-1]['t'] > part[0]['t'] else float('nan')
+    row = replay_row_bytes()
+    rss_growth = samples[-1]['rss_mb'] - samples[0]['rss_mb']
+    replay_growth = (samples[-1]['replay_size'] - samples[0]['replay_size']) * row / 2 ** 20
+    return {'soak_samples': samples, 'rss_mb_start_end': [round(samples[0]['rss_mb'], 1),
+                                                          round(samples[-1]['rss_mb'], 1)],
+            'replay_rows_added': samples[-1]['replay_size'] - samples[0]['replay_size'], 'replay_row_bytes': row,
+            'rss_growth_beyond_replay_mb': round(rss_growth - replay_growth, 2),
+            'rss_growth_beyond_replay_mb_per_hour': round((rss_growth - replay_growth) * 3600 / total, 2),
+            'updates_per_s_first_last': [round(rate(first), 1), round(rate(last), 1)]}
 
 
 def start(args, log):
@@ -128,7 +175,15 @@ def run_case(n, args, diag, workdir, flood):
             raise RuntimeError('no steady state within 180 s; see %s' % logs.name)
         r0 = {s: diag.get('/trainer: source ' + s, 'received') for s in ns}
         u0, c0, t0 = diag.get(tname, 'updates'), cpu_seconds(trainer.pid), time.monotonic()
-        diag.spin(args.seconds)
+        samples = []
+        while True:
+            samples.append({'t': round(time.monotonic() - t0, 2), 'rss_mb': rss_mb(trainer.pid),
+                            'replay_size': diag.get(tname, 'replay_size'), 'updates': diag.get(tname, 'updates'),
+                            'received': diag.get(tname, 'received_total')})
+            left = args.seconds - (time.monotonic() - t0)
+            if left <= 0:
+                break
+            diag.spin(min(left, args.sample_every) if args.sample_every > 0 else left)
         dt = time.monotonic() - t0
         r1 = {s: diag.get('/trainer: source ' + s, 'received') for s in ns}
         u1, c1 = diag.get(tname, 'updates'), cpu_seconds(trainer.pid)
@@ -144,7 +199,8 @@ def run_case(n, args, diag, workdir, flood):
         return {'mode': 'loop', 'bridges': n, 'seconds': round(dt, 1), 'transitions_per_s': round(total / dt, 1),
                 'per_bridge_per_s': [round((r1[s] - r0[s]) / dt, 1) for s in ns], 'lost': lost,
                 'updates_per_s': round((u1 - u0) / dt, 1), 'trainer_cpu_percent': round(100 * (c1 - c0) / dt, 1),
-                'missing_reported': {s: diag.get('/trainer: source ' + s, 'missing') for s in ns}}
+                'missing_reported': {s: diag.get('/trainer: source ' + s, 'missing') for s in ns},
+                **(soak_summary(samples) if args.sample_every > 0 else {})}
     finally:
         for p in reversed(procs):
             stop(p)
@@ -200,6 +256,8 @@ def main():
     ap.add_argument('--flood', action='store_true', help='synthetic publisher instead of bridge+explorer loops')
     ap.add_argument('--rate', type=float, default=0.0, help='--flood: messages/s per topic (0 = as fast as possible)')
     ap.add_argument('--learn', action='store_true', help='--flood: learn while ingesting (default: ingest only)')
+    ap.add_argument('--sample-every', type=float, default=0.0, help='loop mode, a soak: seconds between samples of '
+                    "the trainer's RSS, replay size and updates over the window (0 = none)")
     ap.add_argument('--json', help='also write the results to this file')
     args = ap.parse_args()
     dom = isolate_dds()

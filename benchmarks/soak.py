@@ -15,6 +15,14 @@ by the pause. Reported:
 - the counter equation and whether it holds.
 The actor is an untrained InvertedPendulum actor by default (episodes of a few steps: the soak exercises
 resets as much as steps); --checkpoint serves another.
+
+--mode realtime runs the bridge on the wall clock for --minutes instead (wait_for_commander on) and adds the
+real-time factor, period overruns and dropped steps in the first vs the last 10 % to the report; its counter
+check is that every command sent arrived (in realtime the bridge holds the newest command, so a command is
+applied for as many steps as it stays the newest, or superseded unapplied):
+
+    nice -n 10 .venv/bin/python benchmarks/soak.py --mode realtime --minutes 30 \\
+        --checkpoint results/actors/Hopper-v5 --env Hopper-v5 --markdown results/fleet/soak_realtime.md
 """
 import argparse
 import json
@@ -30,18 +38,12 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, REPO)
 
 from detctl_ros.ros_env import isolate_dds  # noqa: E402
-from bench_trainer_ingest import start as start_exe, stop  # noqa: E402
+from bench_trainer_ingest import rss_mb, start as start_exe, stop  # noqa: E402
 from sim_bridge.bridge import REJECT_REASONS as REFUSALS  # noqa: E402
 
 ENV_ID = 'InvertedPendulum-v5'
-
-
-def rss_mb(pid):
-    with open('/proc/%d/status' % pid) as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    return float('nan')
+# realtime: the bridge's figures sampled beside RSS and latency (/diagnostics keys)
+REALTIME_KEYS = ('realtime_factor', 'period_overruns', 'steps_dropped', 'tick_late_max_ms')
 
 
 def start(exe, params, log):
@@ -111,11 +113,12 @@ def soak(args, workdir):
     log = open(os.path.join(workdir, 'soak.log'), 'w')
     obs = Observer()
     policy = start('policy_node', {'checkpoint': ckpt, 'diagnostics_period': 1.0}, log)
-    bridge = start('sim_bridge', {'env': args.env, 'seed': 0, 'mode': 'lockstep', 'diagnostics_period': 1.0,
+    bridge = start('sim_bridge', {'env': args.env, 'seed': 0, 'mode': args.mode, 'diagnostics_period': 1.0,
                                   'publish_clock': 'false'}, log)
+    realtime = args.mode == 'realtime'
     b_name, p_name = '/sim_bridge', '/policy_node: policy'
     samples = []
-    t_start = time.monotonic()
+    t_start, t_first = time.monotonic(), 0.0
     try:
         next_sample = 0
         while True:
@@ -127,26 +130,33 @@ def soak(args, workdir):
                 continue
             obs.fresh.clear()
             steps = obs.get(b_name, 'steps', default=0)
-            if steps and (steps >= next_sample or steps >= args.steps):  # from the first step on, and the end
+            if steps and not t_first:
+                t_first = time.monotonic()
+            done = (time.monotonic() - t_first >= 60 * args.minutes) if realtime and t_first else steps >= args.steps
+            if steps and (steps >= next_sample or done):  # from the first step on, and the end
                 samples.append({'t': round(time.monotonic() - t_start, 2), 'steps': steps,
                                 'rss_bridge_mb': rss_mb(bridge.pid), 'rss_policy_mb': rss_mb(policy.pid),
                                 'latency_p99_us': obs.get(p_name, 'latency_p99_us', float),
                                 'latency_p50_us': obs.get(p_name, 'latency_p50_us', float),
                                 'episodes': obs.get(b_name, 'episode', default=0)})
+                if realtime:
+                    samples[-1].update({k: obs.get(b_name, k, float) for k in REALTIME_KEYS})
                 next_sample = steps + args.sample_every
                 if args.verbose:
                     print(json.dumps(samples[-1]), flush=True)
-            if steps >= args.steps:
+            if done:
                 break
         assert obs.call_pause(), 'the bridge did not answer its pause service'
         obs.fresh.clear()
         obs.spin(3.0)  # a diagnostics round of both after the pause
         counters = {k: obs.get(b_name, k, default=0) for k in
                     ('steps', 'commands_received', 'terminal_answers', 'discarded_answers', 'stop_commands',
-                     'lockstep_timeouts', 'republished', *REFUSALS)}
+                     'lockstep_timeouts', 'republished', 'commands_superseded', *REFUSALS)}
         # what policy_node sent: one answer per state, plus the answers it sent again (a state republished)
         counters['policy_commands'] = obs.get(p_name, 'commands', default=-1) + obs.get(p_name, 'resends', default=0)
         counters['held'] = 1 if obs.get(b_name, 'paused', default=0) else 0
+        # realtime: no state comes while paused, so policy_node's watchdog trips and sends its zero-effort stop
+        counters['policy_watchdog_stops'] = obs.get(p_name, 'watchdog_trips', default=0)
     finally:
         for p in (policy, bridge):
             stop(p)
@@ -182,48 +192,88 @@ def summarise(samples, counters, args):
         'latency_p50_us_first_last': [round(float(np.nanmedian([s['latency_p50_us'] for s in part])), 1)
                                       for part in (first, last)],
         'steps_per_s_first_last': [round(rate(first), 1), round(rate(last), 1)],
+        'rss_bridge_growth_mb_per_hour': round(_per_hour(tail, 'rss_bridge_mb'), 3),
+        'rss_policy_growth_mb_per_hour': round(_per_hour(tail, 'rss_policy_mb'), 3),
         'counters': counters,
         # every command sent arrived; every command received was applied, refused, a stop, or is held by the pause
-        'commands_sent_equals_received': counters['policy_commands'] == counters['commands_received'],
-        'received_equals_applied_refused_held': counters['commands_received'] == applied + refused + counters[
-            'stop_commands'] + counters['held'],
+        'commands_sent_equals_received': counters['policy_commands'] + (
+            counters['policy_watchdog_stops'] if args.mode == 'realtime' else 0) == counters['commands_received'],
+        'received_equals_applied_refused_held': None if args.mode == 'realtime' else counters['commands_received']
+        == applied + refused + counters['stop_commands'] + counters['held'],
     }
+    if args.mode == 'realtime':
+        out['realtime_factor_first_last'] = [round(float(np.nanmedian([x['realtime_factor'] for x in part])), 3)
+                                             for part in (first, last)]
+        # overruns and dropped steps within each part (counters: last minus first sample of the part)
+        for key in ('period_overruns', 'steps_dropped'):
+            out[key + '_first_last'] = [int(part[-1][key] - part[0][key]) for part in (first, last)]
+        out['tick_late_max_ms_first_last'] = [round(max(x['tick_late_max_ms'] for x in part), 1)
+                                              for part in (first, last)]
     return out
+
+
+def _per_hour(samples, key):
+    t, v = np.asarray([s['t'] for s in samples], float), np.asarray([s[key] for s in samples], float)
+    return float(np.polyfit(t, v, 1)[0] * 3600) if len(t) > 2 and t[-1] > t[0] else float('nan')
+
+
+def counter_line(s, c, mode):
+    sent = 'policy_node sent %d commands, the bridge received %d (%s)' % (
+        c['policy_commands'], c['commands_received'], 'equal' if s['commands_sent_equals_received'] else 'NOT equal')
+    if mode == 'realtime':
+        sent = 'policy_node sent %d commands and %d watchdog stops, the bridge received %d (%s)' % (
+            c['policy_commands'], c['policy_watchdog_stops'], c['commands_received'],
+            'equal' if s['commands_sent_equals_received'] else 'NOT equal')
+        return 'Counters after pausing the bridge: %s; it stepped %d times and refused %d (%s).' % (
+            sent, c['steps'], sum(c[k] for k in REFUSALS),
+            ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none')
+    return ('Counters after pausing the bridge: %s; the bridge applied %d as steps, %d as answers to terminal '
+            'states and %d to reset states, refused %d (%s), took %d stop commands and holds %d for the pause: '
+            '%s.' % (sent, c['steps'], c['terminal_answers'], c['discarded_answers'], sum(c[k] for k in REFUSALS),
+                     ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none', c['stop_commands'],
+                     c['held'], 'consistent' if s['received_equals_applied_refused_held'] else 'NOT consistent'))
 
 
 def markdown(s, args, wall):
     c = s['counters']
+    realtime = []
+    if args.mode == 'realtime':
+        realtime = [
+            '| real-time factor (median of the samples) | %.3f | %.3f |' % tuple(s['realtime_factor_first_last']),
+            '| period overruns | %d | %d |' % tuple(s['period_overruns_first_last']),
+            '| steps dropped (stalls beyond the catch-up) | %d | %d |' % tuple(s['steps_dropped_first_last']),
+            '| tick lateness max (ms) | %.1f | %.1f |' % tuple(s['tick_late_max_ms_first_last'])]
     return '\n'.join([
-        '# Soak: policy_node + sim_bridge in lockstep', '',
-        'Measured %s on %s (%d CPUs, shared with other jobs; run under `nice -n 10`): `%s`, %s, %d control steps '
+        '# Soak: policy_node + sim_bridge in %s' % args.mode, '',
+        'Measured %s on %s (%d CPUs, 1-minute load average %.1f at the end): `%s`, %s, %d control steps '
         '(%d episodes) in %.0f s.' % (time.strftime('%Y-%m-%d'), platform.processor() or platform.machine(),
-                                     os.cpu_count(), ' '.join(['benchmarks/soak.py'] + sys.argv[1:]), args.env,
-                                     s['steps'], s['episodes'], wall), '',
+                                     os.cpu_count(), os.getloadavg()[0],
+                                     ' '.join(['benchmarks/soak.py'] + sys.argv[1:]), args.env, s['steps'],
+                                     s['episodes'], wall), '',
         '| measure | sim_bridge | policy_node | goal |', '|---|---:|---:|---|',
         '| RSS after the first 10 %% -> end (MB) | %.1f -> %.1f | %.1f -> %.1f | |' % (
             *s['rss_bridge_mb_first_last'], *s['rss_policy_mb_first_last']),
         '| RSS growth per 10^5 steps (MB, least squares after the first 10 %%) | %.3f | %.3f | < 1 |' % (
-            s['rss_bridge_growth_mb_per_1e5'], s['rss_policy_growth_mb_per_1e5']), '',
+            s['rss_bridge_growth_mb_per_1e5'], s['rss_policy_growth_mb_per_1e5']),
+        '| RSS growth per hour (MB, the same fit over wall time) | %.3f | %.3f | |' % (
+            s['rss_bridge_growth_mb_per_hour'], s['rss_policy_growth_mb_per_hour']), '',
         '| measure | first 10 % | last 10 % |', '|---|---:|---:|',
         '| policy_node latency p99 (state in -> command out, us) | %.1f | %.1f |' % tuple(
             s['latency_p99_us_first_last']),
         '| policy_node latency p50 (us) | %.1f | %.1f |' % tuple(s['latency_p50_us_first_last']),
-        '| loop rate (steps/s) | %.1f | %.1f |' % tuple(s['steps_per_s_first_last']), '',
-        'Counters after pausing the bridge: policy_node sent %d commands, the bridge received %d (%s); the bridge '
-        'applied %d as steps, %d as answers to terminal states and %d to reset states, refused %d (%s), took %d stop '
-        'commands and holds %d for the pause: %s.' % (
-            c['policy_commands'], c['commands_received'],
-            'equal' if s['commands_sent_equals_received'] else 'NOT equal',
-            c['steps'], c['terminal_answers'], c['discarded_answers'], sum(c[k] for k in REFUSALS),
-            ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none', c['stop_commands'], c['held'],
-            'consistent' if s['received_equals_applied_refused_held'] else 'NOT consistent'),
-        '', 'Lockstep timeouts: %d; states republished while waiting: %d.' % (c['lockstep_timeouts'], c['republished']),
+        '| loop rate (steps/s) | %.1f | %.1f |' % tuple(s['steps_per_s_first_last']), *realtime, '',
+        counter_line(s, c, args.mode), '',
+        'Lockstep timeouts: %d; states republished while waiting: %d.' % (c['lockstep_timeouts'], c['republished'])
+        if args.mode == 'lockstep' else 'Realtime: %d commands superseded by a newer one before a step applied them.'
+        % c['commands_superseded'],
         ''])
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--steps', type=int, default=1_000_000)
+    ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    ap.add_argument('--steps', type=int, default=1_000_000, help='lockstep: control steps to run')
+    ap.add_argument('--minutes', type=float, default=30.0, help='realtime: wall-clock minutes to run')
     ap.add_argument('--env', default=ENV_ID)
     ap.add_argument('--checkpoint', help='actor to serve (default: an untrained one for --env)')
     ap.add_argument('--sample-every', type=int, default=5000, help='steps between samples')

@@ -197,10 +197,15 @@ def main(argv=None):
     print('control loop: %d steps in %.1f s = %.0f steps/s (%s, timed by sim_bridge)' % (
         steps, wall, steps / wall, args.mode))
     if args.mode == 'realtime':
+        def factor(key):
+            try:
+                return '%.3f' % float(bridge_diag[key])
+            except (KeyError, ValueError):
+                return '?'
         print('realtime: factor %s over the last 2 s, %s overall; %s period overruns, %s steps dropped, %s '
-              'commands superseded (sim_bridge /diagnostics)' % tuple(bridge_diag.get(k, '?') for k in (
-                  'realtime_factor', 'realtime_factor_total', 'period_overruns', 'steps_dropped',
-                  'commands_superseded')))
+              'commands superseded (sim_bridge /diagnostics)' % (
+                  factor('realtime_factor'), factor('realtime_factor_total'), *(bridge_diag.get(k, '?') for k in (
+                      'period_overruns', 'steps_dropped', 'commands_superseded'))))
         if below:
             print('[demo] %d of %d realtime episodes below %.0f %% of detctl eval\'s return'
                   % (below, len(eps), 100 * REALTIME_MIN_FRACTION), file=sys.stderr)

@@ -1,0 +1,50 @@
+actor_hidden: 64
+actor_lr: 0.001
+algo: td7
+batch_size: 128
+buffer_size: 1000000
+checkpoint_episodes: 20
+checkpoint_every: 5000
+checkpoint_reset_weight: 0.9
+checkpoint_switch_updates: 750000
+command: .venv/bin/detctl train --algo td7 --env InvertedPendulum-v5 --seed 0 --run-dir
+  runs/results/InvertedPendulum-v5/td7-s0 --no-progress --set save_replay=false
+critic_hidden: 64
+critic_lr: 0.001
+enc_hidden: 64
+encoder_lr: 0.001
+env_id: InvertedPendulum-v5
+env_kwargs: {}
+eval_episodes: 5
+eval_every: 2500
+exploration_noise: 0.1
+fast_path: auto
+gamma: 0.99
+keep_best: true
+lap: true
+lap_alpha: 0.4
+lap_min_priority: 1.0
+learning_starts: 1000
+log_every: 1000
+pause_at: 0
+policy_checkpoints: true
+policy_delay: 2
+progress: false
+randomize:
+  action_delay: null
+  friction_scale: null
+  mass_scale: null
+  obs_noise: null
+resume: null
+run_dir: runs/results/InvertedPendulum-v5/td7-s0
+sale: true
+save_replay: false
+seed: 0
+target_noise: 0.2
+target_noise_clip: 0.5
+target_update_every: 250
+tensorboard: true
+threads: 1
+total_steps: 15000
+value_clipping: true
+zs_dim: 64
