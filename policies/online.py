@@ -48,7 +48,7 @@ class SourceStats:
         self.gaps = 0              # how many jumps
         self.restarts = 0          # a new bridge session (new `session` id, or index back to 0 without ids)
         self.session = None        # the current bridge session's id (0: the stream carries none)
-        self.base = 0              # transitions published by earlier sessions of the bridge
+        self.base = 0              # transitions published by earlier processes of the bridge (before restarts)
         self.episodes = 0
         self.ep_return = 0.0
         self.returns = collections.deque(maxlen=returns_kept)

@@ -36,7 +36,7 @@ class AckWindow:
         if nxt < -1:
             return 'value %d is negative' % nxt
         # the latest one counts (one consumer's acknowledgements arrive in order): after a bridge restart a
-        # consumer may briefly repeat its count from the previous session, which only means "not behind"
+        # consumer may briefly repeat its count from the bridge's previous process, which only means "not behind"
         self.consumers[key] = (nxt, now)
         return None
 

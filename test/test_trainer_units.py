@@ -48,7 +48,7 @@ def test_source_stats_gaps_late_join_and_restart():
     for i in (0, 1, 2, 5, 6):  # 3 and 4 lost
         s.take(tr(i))
     assert (s.received, s.published, s.missing, s.gaps) == (5, 7, 2, 1)
-    s.take(tr(0))  # the bridge restarted: numbering starts again, earlier sessions still count
+    s.take(tr(0))  # the bridge restarted: numbering starts again, the earlier process's transitions still count
     s.take(tr(1))
     assert (s.restarts, s.received, s.published, s.missing) == (1, 7, 9, 2)
     late = SourceStats()
