@@ -66,10 +66,11 @@ def rss_mb(pid):
 def replay_row_bytes():
     """Bytes one transition takes in the trainer's replay (its arrays are allocated zeroed, so a row becomes
     resident when it is first written)."""
+    import gymnasium as gym
     from policies.buffers import ReplayBuffer
-    obs_dim, act_dim = 4, 1  # InvertedPendulum-v5
-    b = ReplayBuffer(1, obs_dim, act_dim)
-    return sum(v.nbytes for v in vars(b).values() if hasattr(v, 'nbytes') and getattr(v, 'ndim', 0) >= 1)
+    env = gym.make(ENV_ID)
+    b = ReplayBuffer(1, env.observation_space.shape[0], env.action_space.shape[0])
+    return sum(a.nbytes for a in (b.obs, b.next_obs, b.act, b.rew, b.done))
 
 
 def soak_summary(samples):
