@@ -39,6 +39,7 @@ def test_freed_update_buffers_are_reused_without_page_faults():
     out = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     rounds = json.loads(out.stdout)
-    pages_written = 40 * (900_000 + 230_000) * 4 // 4096   # ~44k pages if each cycle's memory were fresh
-    assert min(rounds['hand_back']) > pages_written // 4, rounds   # the pattern does fault when memory goes back
+    # The pattern does fault when memory goes back: at least once per cycle. How many pages one fault maps
+    # is the kernel's (4 KiB, or 2 MiB where transparent huge pages are on), so no page count is asserted.
+    assert min(rounds['hand_back']) >= 40, rounds
     assert min(rounds['keep']) * 20 < min(rounds['hand_back']), rounds
