@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Learning curves of the results runs: copies each run's small CSV logs and config from runs/results/ (git-
-# ignored: checkpoints and replay live there) into results/curves/data/<env>/<run>/, then plots every env's
+# Learning curves of the results runs: copies each run's small CSV logs and config from ${RUNS_ROOT:-runs/results}/
+# (git-ignored or outside the checkout: checkpoints and replay live there) into results/curves/data/<env>/<run>/, then plots every env's
 # runs into results/curves/<env>.png (`detctl plot`: training returns and evaluations by step; the legend says how each run evaluates).
 # Usage: results/curves.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-for run in runs/results/*/*/; do
+for run in "${RUNS_ROOT:-runs/results}"/*/*/; do
   env=$(basename "$(dirname "$run")") name=$(basename "$run")
   [ -f "$run/evals.csv" ] || continue
   # the ablation variants: results/ablations_plot.sh (fullobs: Humanoid's full-observation run, the table's; n3: Pong's 3-step-return run; ls10k: Hopper with 10k random steps; paper: --config paper); fast, fast-half: Pong's --config fast runs (results/pong_fast.sh)

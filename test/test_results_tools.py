@@ -1,10 +1,12 @@
-"""results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes; results/train.sh:
-which checkpoint a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights."""
+"""results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes;
+results/time_to_score.py: the first evaluation at a score and the seconds to it; results/train.sh: which checkpoint
+a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights."""
 import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'results'))
+import time_to_score  # noqa: E402 - importable once sys.path names results/
 import wallclock  # noqa: E402 - importable once sys.path names results/
 
 
@@ -26,6 +28,21 @@ def test_rows_without_a_step_or_wall_are_skipped(tmp_path):
     (tmp_path / 'episodes.csv').write_text('step,return,length,wall_s\n10,1.0,10,1.5\n,,,\n20,2.0,10,3.0\n')
     rows = wallclock.read_rows(str(tmp_path))
     assert wallclock.processes(rows) == [(10.0, 20.0, 3.0)]
+
+
+def test_time_to_score_takes_the_first_evaluation_at_the_score_and_its_seconds(tmp_path, capsys):
+    (tmp_path / 'evals.csv').write_text('step,mean,std,episodes,wall_s\n100,5.0,0,10,1\n200,9.5,0,10,2\n'
+                                        '300,8.0,0,10,3\n400,12.0,0,10,4\n')
+    # a resume from 250 restarted the clock (old style): 120 s to step 260, then 30 s more to step 400
+    (tmp_path / 'episodes.csv').write_text('step,return,length,wall_s\n100,1,10,40\n200,1,10,80\n260,1,10,120\n'
+                                           '250,1,10,5\n400,1,10,30\n')
+    assert time_to_score.first_reaching(str(tmp_path), 9) == ((200.0, 9.5), (400.0, 12.0))
+    assert time_to_score.first_reaching(str(tmp_path), 13) == (None, (400.0, 12.0))
+    sys.argv = ['time_to_score.py', '%s:9,12,13' % tmp_path]
+    time_to_score.main()
+    table = capsys.readouterr().out.splitlines()
+    assert table[2].endswith('| 9 | 10 | 0k | 0.02 h |') and '| 12 | 12 | 0k | 0.04 h |' in table[3], table
+    assert 'not reached (best 12 at 0k)' in table[4], table
 
 
 def _train_sh(tmp_path, checkpoints):
