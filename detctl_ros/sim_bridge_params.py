@@ -48,8 +48,8 @@ SIM_BRIDGE_PARAMS = ParamTable('sim_bridge', [
     Param('transitions_depth', 1000, 'keep-last depth of the transitions publisher: how far DDS can repair a lost '
           'sample', read_only=True, range=(1, None)),
     Param('transitions_window', 500, 'lockstep: hold the next step while a consumer acknowledging on '
-          'transitions_ack is this many transitions behind (< transitions_depth, so it loses nothing); 0 = never '
-          'hold', read_only=True, range=NON_NEGATIVE),
+          'transitions_ack is this many transitions behind (< transitions_depth and no more than a consumer\'s '
+          'reader queue, so it loses nothing); 0 = never hold', read_only=True, range=NON_NEGATIVE),
     Param('ack_timeout', 10.0, 'seconds without an acknowledgement after which a consumer no longer holds the '
           'bridge (one that exits stops holding at once)', read_only=True),
     Param('diagnostics_period', 1.0, 'seconds between /diagnostics messages', read_only=True),

@@ -5,7 +5,10 @@ is still in the writer's history, so a consumer more than `depth` behind (a star
 waiting on the next heartbeat) would lose transitions. Consumers therefore acknowledge what they took (on
 `transitions_ack`: key = the consumer's identity, value = the bridge index it expects next, or -1 while it
 has taken nothing yet), and a lockstep bridge holds the next step while any live consumer is `window` or
-more behind. With window < depth every sample that leaves the history was already taken.
+more behind. With window < depth (and a reader queue of at least `window` on each consumer) every sample that
+leaves the history was already taken. A consumer that has taken nothing yet (-1) counts from the index the
+bridge had published when it first heard it, for `timeout` seconds: time enough for its first transition,
+without holding the bridge for ever if that never comes (its reader matched before our writer did).
 
 A consumer that stops acknowledging for `timeout` seconds (it hangs, or was replaced) stops holding the
 bridge, and when no acknowledging publisher is matched any more (it exited) the bridge forgets them all at
@@ -23,10 +26,12 @@ class AckWindow:
         self.window = int(window)
         self.timeout = float(timeout)
         self.consumers = {}      # key -> (next index expected, monotonic time last heard)
+        self.joined = {}         # key -> (index published, time) when it was first heard having taken nothing
         self.expired = []        # keys that timed out, for the node to log (it empties the list)
 
-    def on_ack(self, key: str, value: str, now: float) -> str | None:
-        """Take one acknowledgement; an error string (and no change) if it is not one."""
+    def on_ack(self, key: str, value: str, now: float, published: int = 0) -> str | None:
+        """Take one acknowledgement (`published`: the bridge's index now); an error string (and no change) if it
+        is not one."""
         if not key:
             return 'empty key'
         try:
@@ -38,16 +43,20 @@ class AckWindow:
         # the latest one counts (one consumer's acknowledgements arrive in order): after a bridge restart a
         # consumer may briefly repeat its count from the bridge's previous process, which only means "not behind"
         self.consumers[key] = (nxt, now)
+        if nxt == -1:
+            self.joined.setdefault(key, (int(published), now))
         return None
 
     def forget(self):
         """Every consumer is gone (none is matched any more): stop waiting at once, not after `timeout`."""
         self.expired.extend(self.consumers)
         self.consumers.clear()
+        self.joined.clear()
 
     def _prune(self, now: float):
         for key in [k for k, (_, t) in self.consumers.items() if now - t > self.timeout]:
             del self.consumers[key]
+            self.joined.pop(key, None)
             self.expired.append(key)
 
     def live(self, now: float) -> int:
@@ -58,7 +67,8 @@ class AckWindow:
     def behind(self, published: int, now: float) -> int:
         """Transitions the slowest live consumer has not taken yet (0 without consumers)."""
         self._prune(now)
-        taken = [n for n, _ in self.consumers.values() if n >= 0]
+        taken = [n if n >= 0 else self.joined[k][0] for k, (n, _) in self.consumers.items()
+                 if n >= 0 or (k in self.joined and now - self.joined[k][1] <= self.timeout)]
         return max(0, published - min(taken)) if taken else 0
 
     def full(self, published: int, now: float) -> bool:

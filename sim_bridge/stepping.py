@@ -286,7 +286,7 @@ class Stepper:
 
     # ------------------------------------------------------------------------------------ flow control
     def on_ack(self, key, value):
-        err = self.flow.on_ack(key, value, self.clock())
+        err = self.flow.on_ack(key, value, self.clock(), self.bridge.index)
         if err:
             self.bridge.counters['bad_acks'] += 1
             if self.throttle.ready('bad_ack'):

@@ -121,7 +121,9 @@ def test_a_bridge_waiting_for_a_consumer_starts_once_it_can_receive_and_it_gets_
     """wait_for_consumers:=1: the explorer is up but the bridge publishes no state until a consumer both
     matched its transitions and acknowledges (it does once its reader matched the bridge's writer); that
     consumer then has the stream from index 0, with nothing before it lost."""
-    procs = [explorer(tmp_path, actor, sigma=0.8), bridge(tmp_path, wait_for_consumers=1)]
+    # a window below this consumer's 64-deep reader queue, as in the tests above
+    procs = [explorer(tmp_path, actor, sigma=0.8),
+             bridge(tmp_path, wait_for_consumers=1, transitions_depth=32, transitions_window=16)]
     watcher = Probe('bridge_watcher')
     consumer = None
     try:

@@ -141,8 +141,14 @@ def test_ack_window_holds_for_the_slowest_live_consumer_and_forgets_dead_ones():
     from sim_bridge.flow import AckWindow
     w = AckWindow(window=10, timeout=2.0)
     assert not w.full(100, 0.0) and w.behind(100, 0.0) == 0  # no consumer: never hold
-    assert w.on_ack('/trainer#1', '-1', 0.0) is None
-    assert not w.full(100, 0.0)  # alive but nothing taken yet: does not hold
+    # alive but nothing taken yet: holds `window` past the index it joined at, for `timeout` seconds at most
+    j = AckWindow(window=10, timeout=2.0)
+    assert j.on_ack('/trainer#1', '-1', 0.0, published=100) is None
+    assert not j.full(100, 0.0) and j.behind(109, 0.0) == 9 and j.full(110, 0.5)
+    j.on_ack('/trainer#1', '-1', 1.5, published=110)  # still nothing taken: the index it joined at stays
+    assert j.behind(110, 1.9) == 10 and j.full(110, 2.0)
+    assert not j.full(110, 2.1) and j.live(2.1) == 1  # its first transition never came: no longer holds
+    w.on_ack('/trainer#1', '-1', 0.0)
     w.on_ack('/trainer#1', '95', 0.0)
     w.on_ack('/recorder#2', '80', 0.0)
     assert w.behind(100, 0.5) == 20 and w.full(100, 0.5)  # the slowest one counts
