@@ -218,20 +218,20 @@ def _per_hour(samples, key):
 
 
 def counter_line(s, c, mode):
-    sent = 'policy_node sent %d commands, the bridge received %d (%s)' % (
-        c['policy_commands'], c['commands_received'], 'equal' if s['commands_sent_equals_received'] else 'NOT equal')
+    equal = 'equal' if s['commands_sent_equals_received'] else 'NOT equal'
+    refused = '%d (%s)' % (sum(c[k] for k in REFUSALS), ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k])
+                           or 'none')
     if mode == 'realtime':
-        sent = 'policy_node sent %d commands and %d watchdog stops, the bridge received %d (%s)' % (
-            c['policy_commands'], c['policy_watchdog_stops'], c['commands_received'],
-            'equal' if s['commands_sent_equals_received'] else 'NOT equal')
-        return 'Counters after pausing the bridge: %s; it stepped %d times and refused %d (%s).' % (
-            sent, c['steps'], sum(c[k] for k in REFUSALS),
-            ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none')
-    return ('Counters after pausing the bridge: %s; the bridge applied %d as steps, %d as answers to terminal '
-            'states and %d to reset states, refused %d (%s), took %d stop commands and holds %d for the pause: '
-            '%s.' % (sent, c['steps'], c['terminal_answers'], c['discarded_answers'], sum(c[k] for k in REFUSALS),
-                     ', '.join('%s %d' % (k, c[k]) for k in REFUSALS if c[k]) or 'none', c['stop_commands'],
-                     c['held'], 'consistent' if s['received_equals_applied_refused_held'] else 'NOT consistent'))
+        return ('Counters after pausing the bridge: policy_node sent %d commands and %d watchdog stops, the bridge '
+                'received %d (%s); it stepped %d times and refused %s.' % (
+                    c['policy_commands'], c['policy_watchdog_stops'], c['commands_received'], equal, c['steps'],
+                    refused))
+    return ('Counters after pausing the bridge: policy_node sent %d commands, the bridge received %d (%s); the '
+            'bridge applied %d as steps, %d as answers to terminal states and %d to reset states, refused %s, took '
+            '%d stop commands and holds %d for the pause: %s.' % (
+                c['policy_commands'], c['commands_received'], equal, c['steps'], c['terminal_answers'],
+                c['discarded_answers'], refused, c['stop_commands'], c['held'],
+                'consistent' if s['received_equals_applied_refused_held'] else 'NOT consistent'))
 
 
 def markdown(s, args, wall):
