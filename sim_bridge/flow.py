@@ -25,8 +25,9 @@ class AckWindow:
             raise ValueError('ack_timeout must be > 0 s, not %g' % timeout)
         self.window = int(window)
         self.timeout = float(timeout)
-        self.consumers = {}      # key -> (next index expected, monotonic time last heard)
-        self.joined = {}         # key -> (index published, time) when it was first heard having taken nothing
+        # key -> (the index it holds the bridge from, monotonic time last heard, time it holds until): a consumer
+        # that has taken nothing yet holds from the index it joined at, until `timeout` after it joined
+        self.consumers = {}
         self.expired = []        # keys that timed out, for the node to log (it empties the list)
 
     def on_ack(self, key: str, value: str, now: float, published: int = 0) -> str | None:
@@ -42,21 +43,23 @@ class AckWindow:
             return 'value %d is negative' % nxt
         # the latest one counts (one consumer's acknowledgements arrive in order): after a bridge restart a
         # consumer may briefly repeat its count from the bridge's previous process, which only means "not behind"
-        self.consumers[key] = (nxt, now)
-        if nxt == -1:
-            self.joined.setdefault(key, (int(published), now))
+        if nxt >= 0:
+            self.consumers[key] = (nxt, now, float('inf'))
+        else:
+            prev = self.consumers.get(key)
+            joined = prev is not None and prev[2] != float('inf')   # heard before, still having taken nothing
+            start, until = (prev[0], prev[2]) if joined else (int(published), now + self.timeout)
+            self.consumers[key] = (start, now, until)
         return None
 
     def forget(self):
         """Every consumer is gone (none is matched any more): stop waiting at once, not after `timeout`."""
         self.expired.extend(self.consumers)
         self.consumers.clear()
-        self.joined.clear()
 
     def _prune(self, now: float):
-        for key in [k for k, (_, t) in self.consumers.items() if now - t > self.timeout]:
+        for key in [k for k, (_, t, _) in self.consumers.items() if now - t > self.timeout]:
             del self.consumers[key]
-            self.joined.pop(key, None)
             self.expired.append(key)
 
     def live(self, now: float) -> int:
@@ -67,8 +70,7 @@ class AckWindow:
     def behind(self, published: int, now: float) -> int:
         """Transitions the slowest live consumer has not taken yet (0 without consumers)."""
         self._prune(now)
-        taken = [n if n >= 0 else self.joined[k][0] for k, (n, _) in self.consumers.items()
-                 if n >= 0 or (k in self.joined and now - self.joined[k][1] <= self.timeout)]
+        taken = [n for n, _, until in self.consumers.values() if now <= until]
         return max(0, published - min(taken)) if taken else 0
 
     def full(self, published: int, now: float) -> bool:
