@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from policies.action_history import history_steps
 from policies.schedules import linear_schedule   # the trainer's exploration-noise schedule
 from sim_bridge.spec import ActionMap, ObservationBuilder
 
@@ -219,8 +220,14 @@ def checkpoint_problems(manifest, command_joints=None, seen_joints=None, allow_e
         probs.append('observation elements %s (%d in all) are not observable on joint_states/odom, only on a '
                      "simulator's observation_extras" % (extra[:6], len(extra)))
     actor = (manifest.get('networks') or {}).get('actor') or {}
-    if actor.get('obs_dim') not in (None, obs_spec.get('dim')):
-        probs.append('actor obs_dim %s != observation_spec dim %s' % (actor.get('obs_dim'), obs_spec.get('dim')))
+    try:
+        remembered = history_steps(manifest) * len(act_spec['joints'])   # the actor reads its last actions too
+    except ValueError as e:
+        return [str(e)]
+    dim = obs_spec.get('dim')
+    if actor.get('obs_dim') not in (None, dim if dim is None else dim + remembered):
+        more = ' + %d remembered action values' % remembered if remembered else ''
+        probs.append('actor obs_dim %s != observation_spec dim %s%s' % (actor.get('obs_dim'), dim, more))
     if actor.get('act_dim') not in (None, len(act_spec['joints'])):
         probs.append('actor act_dim %s != %d actuated joints' % (actor.get('act_dim'), len(act_spec['joints'])))
     if command_joints and sorted(command_joints) != sorted(act_spec['joints']):
@@ -317,6 +324,15 @@ class Served:
         self.efforts = EffortMapper(self.manifest['action_spec'], command_joints)
         self.required_joints = set(self.obs.required_joints)
         self.explore = explore  # ExplorationNoise or None (deterministic)
+        self.remembers = history_steps(self.manifest)   # its last actions, read with the state
+        if self.remembers and explore is not None:
+            raise ValueError('an actor that reads its last %d actions serves deterministically only: the '
+                             "simulator's transitions carry no action history to learn from" % self.remembers)
+
+    def reset_memory(self):
+        """A new episode (or activation): an actor that reads its last actions starts from none."""
+        if self.remembers:
+            self.actor.reset()
 
     def action(self, obs):
         if self.explore is not None and self.explore.warming_up():
@@ -592,8 +608,14 @@ class PolicyCore:
         self.answered += 1
         return Decision(eff, obs=obs, action=action)
 
+    def episode_start(self):
+        """A simulator's episode ended (its `episodes` summary): the next state begins a new one."""
+        self.served.reset_memory()
+
     def reset_inputs(self):
-        """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again)."""
+        """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again) and the
+        actor's record of its last actions."""
+        self.served.reset_memory()
         self.gate.reset()
         self.sent = None
         self.odom.clear()

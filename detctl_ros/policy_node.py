@@ -44,6 +44,9 @@ SPEC_WAIT_S = 5.0
 # Announcements are latched so an explorer started after the trainer still gets the newest actor.
 ANNOUNCE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# sim_bridge's `episodes` summaries (keep-last 100 there); only their arrival matters here.
+EPISODES_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                          durability=DurabilityPolicy.VOLATILE)
 # Read at configure: refused while configured (cleanup and configure again to change them).
 READ_AT_CONFIGURE = ('backend', 'mode', 'command_joints', 'follow_topic', 'watchdog_period', 'observation_extras',
                      'diagnostics_period')
@@ -85,6 +88,7 @@ def load_served(path, backend='torch', command_joints=None, seen_joints=None, ex
     if a.shape != served.efforts.zero.shape or not np.isfinite(a).all():
         raise CheckpointError('%s: actor output %s on a probe observation is not %d finite values'
                               % (path, a, served.efforts.zero.size))
+    served.reset_memory()   # the probe is not a command
     served.path = path
     return served
 
@@ -131,6 +135,8 @@ class PolicyNode(LifecycleNode):
 
         self.pub = self.create_publisher(Float64MultiArray, 'effort_controller/commands', STATE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # a simulator's episode summaries: an actor that reads its last actions starts each episode from none
+        self.sub_episodes = self.create_subscription(String, 'episodes', self.on_episode, EPISODES_QOS)
         self.sub_joints = self.create_subscription(JointState, 'joint_states', self.on_joint_state, STATE_QOS)
         self.sub_odom = self.create_subscription(Odometry, 'odom', self.on_odom, STATE_QOS)
         self.sub_extras = self.create_subscription(Float64MultiArray, 'observation_extras', self.on_extras,
@@ -442,6 +448,10 @@ class PolicyNode(LifecycleNode):
         self.resends += 1
         self.get_logger().warning('lockstep: state %d ns republished %.2f s after our answer: sent it again '
                                   '[%d so far]' % (stamp_ns, waited, self.resends), throttle_duration_sec=1.0)
+
+    def on_episode(self, msg):
+        if self.core is not None:
+            self.core.episode_start()
 
     def on_odom(self, msg):
         core = self.core
@@ -814,7 +824,8 @@ def abandon(node):
 
 def hot_subscriptions(node):
     """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
-    return [(node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom),
+    # episodes first: a summary taken with the next episode's first state is seen before that state
+    return [(node.sub_episodes, node.on_episode), (node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom),
             (node.sub_extras, node.on_extras)]
 
 

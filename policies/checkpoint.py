@@ -66,7 +66,9 @@ def manifest(cfg, networks, observation_spec, action_spec, env_steps, episodes, 
         'algo': cfg['algo'], 'config': cfg, 'env_id': cfg['env_id'], 'env_kwargs': cfg.get('env_kwargs') or {},
         'networks': networks, 'observation_spec': observation_spec, 'action_spec': action_spec,
         'seed': cfg['seed'], 'env_steps': env_steps, 'episodes': episodes, 'updates': updates,
-        'eval': eval_result, 'serve': serve, 'resumable': resumable, **extra, **provenance(),
+        'eval': eval_result, 'serve': serve, 'resumable': resumable,
+        # k > 0: the actor's input is the observation and its own last k actions (policies/action_history.py)
+        'action_history': int(cfg.get('action_history') or 0), **extra, **provenance(),
     }
 
 

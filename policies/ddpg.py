@@ -25,13 +25,14 @@ from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
-from policies.config import RunOptions, option
+from policies.config import option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
-from policies.envs import env_spec_for, make_env, make_eval_env  # noqa: F401 -- make_eval_env: the module's interface
+from policies.action_history import with_memory
+from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
+                           make_training_env)
 from policies.evaluate import evaluate
 from policies.logger import RunLogger
 from policies.networks import Actor, Critic, actor_spec, critic_spec
-from policies.randomization import KEYS as RANDOMIZE_KEYS
 from policies.schedules import linear_schedule
 from policies.td_targets import hard_update, smoothed_action, soft_update, td_target  # the trick definitions
 
@@ -40,11 +41,9 @@ FAST_PATHS = ('auto', 'off', 'bf16', 'fp32')
 
 
 @dataclasses.dataclass
-class DDPGConfig(RunOptions):
+class DDPGConfig(ContinuousControlOptions):
     """DDPG / TD3 settings. The defaults are TD3's (Fujimoto et al. 2018); configs/ddpg/default.yaml sets the
     seed report's DDPG (single critic, hard sync, no smoothing, no delay) over them."""
-    randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
-                             '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
     learning_starts: int = option(25_000, 'uniform random actions before learning')
     buffer_size: int = option(1_000_000, 'replay capacity in transitions')
     batch_size: int = option(256, 'transitions per update')
@@ -297,7 +296,8 @@ def restore(path, agent, buffer=None):
 
 
 def load_policy(path):
-    return DeterministicActor.from_checkpoint(path)
+    from policies.actor import load_actor
+    return load_actor(path)
 
 
 def train(cfg, on_step=None):
@@ -310,7 +310,7 @@ def train(cfg, on_step=None):
     set_training_threads(cfg['threads'])
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
-    env = make_env(cfg['env_id'], cfg['env_kwargs'], randomize=cfg['randomize'])  # training env only
+    env = make_training_env(cfg)  # randomised, with the action history: the training env only
     eval_env = make_env(cfg['env_id'], cfg['env_kwargs'])
     spec = env_spec_for(cfg['env_id'], cfg['env_kwargs'], env)
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -354,8 +354,8 @@ def train(cfg, on_step=None):
 
     def evaluate_and_keep_best():
         nonlocal best_mean
-        rets = evaluate(DeterministicActor(agent.actor, spec['action_spec']), eval_env, cfg['eval_episodes'],
-                        seed=seed + 10_000)
+        served = with_memory(DeterministicActor(agent.actor, spec['action_spec']), steps=cfg['action_history'])
+        rets = evaluate(served, eval_env, cfg['eval_episodes'], seed=seed + 10_000)
         result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
         logger.evaluation(step, result['mean'], result['std'], rets)
         if cfg['keep_best'] and result['mean'] > best_mean:

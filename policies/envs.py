@@ -1,12 +1,38 @@
 """Environment construction and the specs written into manifests, for every algorithm: vector-observation tasks
 (MuJoCo, classic control) here, Atari through policies/atari.py."""
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 
+from policies.action_history import History
+from policies.config import ConfigError, RunOptions, option
+from policies.randomization import KEYS as RANDOMIZE_KEYS
 
-def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None):
+
+@dataclasses.dataclass
+class ContinuousControlOptions(RunOptions):
+    """The keys of the continuous-control algorithms (DDPG / TD3, TD7) that shape the training env."""
+    randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
+                             '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
+    action_history: int = option(0, 'the actor also reads its last k commanded actions (policies/action_history.py;'
+                                 ' 0: the env observation alone)')
+
+
+def make_training_env(cfg):
+    """The training env of a ContinuousControlOptions config (a dataclass or its dict): randomised, and
+    extended by the action history, outermost, so it records the agent's commands before any delay."""
+    get = cfg.get if isinstance(cfg, dict) else lambda k: getattr(cfg, k)
+    steps = get('action_history') or 0
+    if steps < 0:
+        raise ConfigError('action_history counts control steps: 0 or more, not %r' % steps)
+    return make_env(get('env_id'), get('env_kwargs'), randomize=get('randomize'), action_history=steps)
+
+
+def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None, action_history=0):
     """`randomize`: the training config's domain randomisation mapping (policies/randomization.py); give it
-    for training envs only, never for an evaluation env."""
+    for training envs only, never for an evaluation env. `action_history`: k > 0 extends the observation by
+    the last k actions (training envs; served actors keep that record themselves)."""
     kwargs = dict(env_kwargs or {})
     if render_mode:
         kwargs['render_mode'] = render_mode
@@ -16,7 +42,34 @@ def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None):
     if randomize:
         from policies.randomization import randomize as randomized
         env = randomized(env, randomize)
+    if action_history:
+        env = ActionHistoryObservation(env, action_history)
     return env
+
+
+class ActionHistoryObservation(gym.Wrapper):
+    """Training env: observations extended by the last k actions given to `step` (the agent's commands)."""
+
+    def __init__(self, env, steps):
+        super().__init__(env)
+        a, o = env.action_space, env.observation_space
+        if not isinstance(a, gym.spaces.Box) or not isinstance(o, gym.spaces.Box):
+            raise ValueError('action_history needs Box observation and action spaces, not %s / %s' % (o, a))
+        self.history = History(steps, a.low, a.high)
+        n = self.history.values.size
+        self.observation_space = gym.spaces.Box(
+            np.concatenate([o.low.reshape(-1).astype(np.float64), -np.ones(n)]),
+            np.concatenate([o.high.reshape(-1).astype(np.float64), np.ones(n)]), dtype=np.float64)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.history.reset()
+        return self.history.extend(obs), info
+
+    def step(self, action):
+        self.history.push(action)
+        obs, rew, terminated, truncated, info = self.env.step(action)
+        return self.history.extend(obs), rew, terminated, truncated, info
 
 
 def follow_with_track_camera(env):
@@ -45,7 +98,10 @@ def generic_spec(env):
 
 
 def env_spec_for(env_id, env_kwargs, env):
-    """The observation/action spec written into manifests: sim_bridge's joint-level one for MuJoCo envs."""
+    """The observation/action spec written into manifests: sim_bridge's joint-level one for MuJoCo envs. The
+    env's own observation: an action history a training env appends is the actor's (manifest action_history)."""
+    while isinstance(env, ActionHistoryObservation):
+        env = env.env
     if not hasattr(env.unwrapped, 'model') or not hasattr(env.unwrapped, 'data'):
         return generic_spec(env)
     from sim_bridge.spec import env_spec_from_env

@@ -6,6 +6,8 @@ from policies.envs import applied_action
 
 def run_episode(policy, env, seed=None, max_steps=None, frames=None, action_spec=None):
     obs, _ = env.reset(seed=seed)
+    if hasattr(policy, 'reset'):   # an actor that remembers its last actions starts each episode afresh
+        policy.reset()
     total, n = 0.0, 0
     while True:
         action = policy.act(obs)

@@ -20,8 +20,8 @@ OPSET = 17
 def export_onnx(checkpoint, out=None):
     """Write the checkpoint's actor to `out` (default <checkpoint>/actor.onnx) atomically; returns the path."""
     import torch
-    from policies.actor import load_actor
-    actor = load_actor(checkpoint)
+    from policies.actor import DeterministicActor
+    actor = DeterministicActor.from_checkpoint(checkpoint)   # the network: its input includes any action history
     manifest = actor.manifest
     out = out or os.path.join(checkpoint, ONNX_NAME)
     dummy = torch.zeros(1, actor.obs_dim, dtype=torch.float32)
@@ -73,25 +73,31 @@ class OnnxActor:
         return out.astype(np.float64)
 
 
-def load_onnx_actor(checkpoint, onnx_path=None):
+def load_onnx_actor(checkpoint, onnx_path=None, memory=True):
+    """The ONNX-served actor; with `memory`, wrapped as policies.actor.load_actor wraps the torch one (an actor
+    that reads its last actions keeps their record). The full checkpoint is validated too."""
     # the full checkpoint is validated (hash, shapes) even though the weights come from the ONNX file
     _, manifest = ckpt.load_checkpoint(checkpoint)
     onnx_path = onnx_path or os.path.join(checkpoint, ONNX_NAME)
     if not os.path.isfile(onnx_path):
         raise ckpt.CheckpointError('%s is missing: run `detctl export %s --onnx` first' % (onnx_path, checkpoint))
     try:
-        return OnnxActor(onnx_path, manifest)
+        actor = OnnxActor(onnx_path, manifest)
     except ckpt.CheckpointError:
         raise
     except Exception as e:  # onnxruntime raises its own types for unreadable graphs
         raise ckpt.CheckpointError('%s is not a loadable ONNX model: %s' % (onnx_path, e)) from e
+    if not memory:
+        return actor
+    from policies.action_history import with_memory
+    return with_memory(actor, manifest)
 
 
 def compare(checkpoint, onnx_path=None, samples=1000, seed=0):
     """Max |torch - onnxruntime| over random observations (scaled like real ones), absolute and relative."""
-    from policies.actor import load_actor
-    ref = load_actor(checkpoint)
-    ort_actor = load_onnx_actor(checkpoint, onnx_path)
+    from policies.actor import DeterministicActor
+    ref = DeterministicActor.from_checkpoint(checkpoint)   # both bare: the same inputs, history included
+    ort_actor = load_onnx_actor(checkpoint, onnx_path, memory=False)
     rng = np.random.default_rng(seed)
     worst_abs, worst_rel = 0.0, 0.0
     for _ in range(samples):

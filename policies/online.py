@@ -24,6 +24,7 @@ import torch
 from policies import checkpoint as ckpt
 from policies import ddpg
 from policies.buffers import ReplayBuffer
+from policies.config import ConfigError
 from policies.cpu import set_training_threads
 from policies.envs import env_spec_for, make_env
 
@@ -121,6 +122,10 @@ class OnlineLearner:
     """Replay + DDPG/TD3 agent + accounting. Not thread-safe: one thread calls insert/update/persist."""
 
     def __init__(self, cfg, utd=None):
+        if cfg.get('action_history'):
+            raise ConfigError("action_history: %r: transitions from topics carry the observation alone, not the "
+                              "actor's last actions; train such an actor offline (detctl train)"
+                              % cfg['action_history'])
         set_training_threads(cfg['threads'])
         self.cfg = cfg
         seed = int(cfg['seed'])

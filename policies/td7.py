@@ -29,22 +29,21 @@ from safetensors.torch import load_file, save_file
 from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
-from policies.config import RunOptions, check_config, option
+from policies.config import check_config, option
 from policies.cpu import flush_denormals, set_training_threads
 from policies.ddpg import FAST_PATHS, resolve_fast_path
-from policies.envs import env_spec_for, make_env, make_eval_env  # noqa: F401 -- make_eval_env: the module's interface
+from policies.action_history import with_memory
+from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
+                           make_training_env)
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
 from policies.logger import RunLogger
-from policies.randomization import KEYS as RANDOMIZE_KEYS
 from policies.sale import Encoder, SaleActor, TD7Policy, TwinCritic, td7_policy_spec
 
 
 @dataclasses.dataclass
-class TD7Config(RunOptions):
+class TD7Config(ContinuousControlOptions):
     """TD7's hyper-parameters; the defaults are the published ones (sfujim/TD7, MuJoCo)."""
-    randomize: dict = option(dict.fromkeys(RANDOMIZE_KEYS), 'domain randomisation of the training env only '
-                             '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
     learning_starts: int = option(25_000, 'uniform random actions before the first update')
     buffer_size: int = option(1_000_000, 'replay capacity in transitions')
     batch_size: int = option(256, 'transitions per update')
@@ -346,7 +345,8 @@ def restore(path, agent, rule, np_rng, env, buffer=None):
 
 
 def load_policy(path):
-    return DeterministicActor.from_checkpoint(path)
+    from policies.actor import load_actor
+    return load_actor(path)
 
 
 def train(cfg, on_step=None):
@@ -355,7 +355,7 @@ def train(cfg, on_step=None):
     if given, is called after every env step (benchmarks time the loop with it)."""
     hp = check_config(TD7Config, cfg)
     set_training_threads(hp.threads)
-    env = make_env(hp.env_id, hp.env_kwargs, randomize=hp.randomize)   # the training env only
+    env = make_training_env(hp)   # randomised, with the action history: the training env only
     eval_env = make_env(hp.env_id, hp.env_kwargs)
     spec = env_spec_for(hp.env_id, hp.env_kwargs, env)
     obs_dim = int(np.prod(env.observation_space.shape))
@@ -387,7 +387,8 @@ def train(cfg, on_step=None):
 
     def evaluate_and_keep_best():
         nonlocal best_mean
-        rets = evaluate(DeterministicActor(agent.served_policy(), spec['action_spec']), eval_env,
+        rets = evaluate(with_memory(DeterministicActor(agent.served_policy(), spec['action_spec']),
+                                    steps=hp.action_history), eval_env,
                         hp.eval_episodes, seed=hp.seed + 10_000)
         result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
         logger.evaluation(step, result['mean'], result['std'], rets)

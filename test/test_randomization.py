@@ -152,16 +152,21 @@ def test_training_randomises_its_env_only_and_the_manifest_records_it(tmp_path, 
     import policies.ddpg as ddpg
     from policies.checkpoint import load_manifest
     made, evaluated = [], []
-    real_make_env, real_evaluate = ddpg.make_env, ddpg.evaluate
+    real_make_env, real_training_env, real_evaluate = ddpg.make_env, ddpg.make_training_env, ddpg.evaluate
 
     def recording_make_env(*a, **kw):
         made.append(real_make_env(*a, **kw))
+        return made[-1]
+
+    def recording_training_env(*a, **kw):
+        made.append(real_training_env(*a, **kw))
         return made[-1]
 
     def recording_evaluate(policy, env, *a, **kw):
         evaluated.append(env)
         return real_evaluate(policy, env, *a, **kw)
     monkeypatch.setattr(ddpg, 'make_env', recording_make_env)
+    monkeypatch.setattr(ddpg, 'make_training_env', recording_training_env)
     monkeypatch.setattr(ddpg, 'evaluate', recording_evaluate)
     rand = {'mass_scale': [0.8, 1.2], 'friction_scale': [0.7, 1.3], 'obs_noise': [0.0, 0.05],
             'action_delay': [0, 2]}

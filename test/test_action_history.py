@@ -1,0 +1,125 @@
+"""An actor that reads its last k actions (config `action_history`): the training env's observation layout, the
+served actor's own record of its outputs (the same input bytes from the same commands), its reset at episode
+starts, the refusals (exploring, learning from topics), and episodes over topics equal to `detctl eval`'s."""
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from policies.action_history import History, RememberingActor, history_steps, normalise, with_memory
+from policies.envs import ActionHistoryObservation, env_spec_for, make_env
+
+torch.set_num_threads(1)
+
+
+def test_history_is_newest_first_normalised_and_clipped():
+    h = History(2, low=[-2.0, 0.0], high=[2.0, 1.0])
+    np.testing.assert_array_equal(h.values, np.zeros(4))
+    h.push([1.0, 0.75])
+    h.push([-4.0, 0.0])           # beyond the range: clipped to -1 in the actor's units
+    np.testing.assert_array_equal(h.values, [-1.0, -1.0, 0.5, 0.5])
+    np.testing.assert_array_equal(h.extend(np.array([[7.0], [8.0]])), [7.0, 8.0, -1.0, -1.0, 0.5, 0.5])
+    h.reset()
+    np.testing.assert_array_equal(h.values, np.zeros(4))
+    np.testing.assert_array_equal(normalise([0.5], [0.0], [1.0]), [0.0])
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match='action_history'):
+            History(bad, [-1.0], [1.0])
+
+
+def test_training_env_records_commands_before_the_simulated_delay():
+    env = make_env('Hopper-v5', randomize={'action_delay': 1}, action_history=2)
+    assert isinstance(env, ActionHistoryObservation) and env.observation_space.shape == (17,)
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(obs[11:], np.zeros(6))
+    a1, a2 = np.array([0.5, -0.25, 1.0]), np.array([-1.0, 0.0, 0.125])
+    obs, *_ = env.step(a1)
+    np.testing.assert_array_equal(obs[11:], np.concatenate([a1, np.zeros(3)]))
+    obs, *_ = env.step(a2)
+    np.testing.assert_array_equal(obs[11:], np.concatenate([a2, a1]))   # commanded, not the delayed ones applied
+    obs, _ = env.reset(seed=1)
+    np.testing.assert_array_equal(obs[11:], np.zeros(6))
+    # the manifest's observation_spec is the env's own: the history is the actor's
+    assert env_spec_for('Hopper-v5', {}, env)['observation_spec']['dim'] == 11
+
+
+def _actor(obs_dim, act_dim, low, high):
+    from policies.actor import DeterministicActor
+    from policies.networks import Actor
+    torch.manual_seed(0)
+    net = Actor(obs_dim, act_dim, hidden=[32, 32], action_low=low, action_high=high)
+    return DeterministicActor(net, {'low': list(low), 'high': list(high)})
+
+
+def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs():
+    """A RememberingActor on the plain env gives, command for command, the bytes the bare network gives on the
+    training env's extended observation; reset() starts each episode from no commands."""
+    low, high = np.full(3, -1.0), np.full(3, 1.0)
+    bare = _actor(11 + 2 * 3, 3, low, high)
+    served = with_memory(bare, steps=2)
+    assert isinstance(served, RememberingActor) and served.obs_dim == 11
+    for seed in (0, 1):   # two episodes: the second must not see the first one's commands
+        plain, extended = gym.make('Hopper-v5'), make_env('Hopper-v5', action_history=2)
+        o1, _ = plain.reset(seed=seed)
+        o2, _ = extended.reset(seed=seed)
+        served.reset()
+        for _ in range(40):
+            a1, a2 = served.act(o1), bare.act(o2)
+            assert a1.tobytes() == a2.tobytes()
+            o1, _, t1, _, _ = plain.step(a1)
+            o2, _, t2, _, _ = extended.step(a2)
+            if t1 or t2:
+                assert t1 and t2
+                break
+    with pytest.raises(ValueError, match='remembered actions'):
+        served.act(np.zeros(17))
+
+
+def test_manifest_steps_are_checked():
+    assert history_steps({}) == 0 and history_steps({'action_history': 2}) == 2
+    for bad in (-1, 1.5, 'two', True):
+        with pytest.raises(ValueError, match='action_history'):
+            history_steps({'action_history': bad})
+
+
+def test_servable_dims_and_refusals():
+    from detctl_ros.policy_logic import Served, checkpoint_problems
+    from policies.config import ConfigError
+    from policies.online import OnlineLearner
+    import json
+    import os
+    shipped = json.load(open(os.path.join(os.path.dirname(__file__), '..', 'results', 'actors', 'Hopper-v5',
+                                          'manifest.json')))
+    spec = {k: shipped[k] for k in ('observation_spec', 'action_spec')}
+    remembering = {**spec, 'action_history': 2, 'networks': {'actor': {'obs_dim': 17, 'act_dim': 3}}}
+    assert checkpoint_problems(remembering) == []
+    assert 'actor obs_dim 11 != observation_spec dim 11 + 6 remembered' in ' '.join(checkpoint_problems(
+        {**remembering, 'networks': {'actor': {'obs_dim': 11, 'act_dim': 3}}}))
+    assert 'action_history' in ' '.join(checkpoint_problems({**remembering, 'action_history': 'x'}))
+    actor = with_memory(_actor(17, 3, np.full(3, -1.0), np.full(3, 1.0)), remembering)
+    actor.manifest = remembering
+    with pytest.raises(ValueError, match='deterministically only'):
+        Served(actor, 'x', explore=object())
+    with pytest.raises(ConfigError, match='train such an actor offline'):
+        OnlineLearner({'action_history': 1, 'threads': 1})
+
+
+def test_episodes_over_topics_equal_detctl_eval(tmp_path_factory, tmp_path):
+    """Lockstep, three episodes of a briefly trained actor that reads its last two actions: each return and
+    length is `detctl eval`'s for the episode's seed, bit for bit (policy_node resets the record at each
+    `episodes` summary)."""
+    from policy_node_harness import ckpt_for
+    from test_policy_node_lockstep import detctl_eval, run_lockstep
+    ckpt = ckpt_for(tmp_path_factory, 'Hopper-v5', extra=('--set', 'action_history=2'))
+    from policies.checkpoint import load_manifest
+    assert load_manifest(ckpt)['action_history'] == 2
+    policy, bridge, probe = run_lockstep(ckpt, 'Hopper-v5', 5, str(tmp_path))
+    try:
+        assert probe.spin_until(lambda: len(probe.episodes) >= 3 or not bridge.alive(), 120), \
+            bridge.text() + policy.text()
+        for ep in probe.episodes[:3]:
+            want_ret, want_len = detctl_eval(ckpt, ep['seed'])
+            assert (ep['return'], ep['length']) == (want_ret, want_len), (ep, want_ret, want_len)
+    finally:
+        bridge.stop()
+        policy.stop()
