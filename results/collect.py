@@ -19,17 +19,26 @@ ANCHORS = {'Hopper-v5': 'TD3 paper 3564, Zoo 3606, CleanRL 3135', 'HalfCheetah-v
 TARGET = {'Hopper-v5': 3600, 'HalfCheetah-v5': 9600, 'Ant-v5': 5000, 'Humanoid-v5': 5000}
 
 
+def _load(name):
+    path = os.path.join(HERE, 'actors', name, 'manifest.json')
+    if not os.path.exists(path):
+        return None
+    m = json.load(open(path))
+    ver = os.path.join(HERE, 'actors', name, 'verification.json')
+    if os.path.exists(ver):
+        m['verified_eval'] = json.load(open(ver))['offline']
+    return m
+
+
 def rows():
+    """(env, actor directory name, manifest or None): each env's default actor (results/actors/<env>), then
+    the ones shipped beside it (results/actors/<env>-<variant>)."""
+    root = os.path.join(HERE, 'actors')
     for env in SEED:
-        path = os.path.join(HERE, 'actors', env, 'manifest.json')
-        if not os.path.exists(path):
-            yield env, None
-            continue
-        m = json.load(open(path))
-        ver = os.path.join(HERE, 'actors', env, 'verification.json')
-        if os.path.exists(ver):
-            m['verified_eval'] = json.load(open(ver))['offline']
-        yield env, m
+        yield env, env, _load(env)
+        for name in sorted(os.listdir(root)):
+            if name.startswith(env + '-') and _load(name) is not None:
+                yield env, name, _load(name)
 
 
 MARKER = '<!-- collect.py output -->'
@@ -39,7 +48,7 @@ def table():
     out = ['| env | ours (deterministic, mean ± std, episodes) | algo | env steps | seed report | public anchors '
            '| target |',
            '|---|---|---|---|---|---|---|']
-    for env, m in rows():
+    for env, name, m in rows():
         seed, seed_how = SEED[env]
         if m is None:
             ours, algo, steps = 'not trained yet', '', ''
@@ -47,7 +56,8 @@ def table():
             e = m.get('verified_eval') or m.get('eval') or {}
             ours = '%.1f ± %.1f (%d)' % (e['mean'], e['std'], e['episodes']) if e else 'no evaluation'
             algo, steps = m['algo'], '%d' % m['env_steps']
-        out.append('| %s | %s | %s | %s | %s (%s) | %s | ≥ %d |' % (env, ours, algo, steps, seed, seed_how,
+        label = env if name == env else '%s (`%s`)' % (env, name)
+        out.append('| %s | %s | %s | %s | %s (%s) | %s | ≥ %d |' % (label, ours, algo, steps, seed, seed_how,
                                                                   ANCHORS[env], TARGET[env]))
     return out
 

@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Verify every shipped actor: offline deterministic evaluation (10 episodes, as `detctl eval`) and a
 deployment through `sim_bridge` + `policy_node` over loopback DDS (the demo), topic-level return printed beside
-the offline one. Writes results/actors/<env>/verification.json.
+the offline one. Writes results/actors/<name>/verification.json (<name>: the env id for the env's default
+actor, <env>-<variant> for one shipped beside it).
 
-    .venv/bin/python results/evaluate_actors.py [ENV ...] [--episodes 10] [--topic-episodes 1]
+    .venv/bin/python results/evaluate_actors.py [NAME ...] [--episodes 10] [--topic-episodes 1]
     .venv/bin/python results/evaluate_actors.py --add-replay [ENV ...]
 
 The first offline episode is recorded under this machine's float platform (vendor/SIMD level,
@@ -26,7 +27,7 @@ sys.path.insert(0, REPO)
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument('envs', nargs='*')
+    p.add_argument('names', nargs='*', help='actor directories under results/actors (default: all)')
     p.add_argument('--episodes', type=int, default=10)
     p.add_argument('--topic-episodes', type=int, default=1)
     p.add_argument('--add-replay', action='store_true',
@@ -39,10 +40,11 @@ def main():
     import torch
     torch.set_num_threads(1)  # as policy_node and `detctl eval`: batch-1 matmuls round by thread count
     root = os.path.join(HERE, 'actors')
-    envs = args.envs or sorted(d for d in os.listdir(root) if os.path.isdir(os.path.join(root, d)))
-    for env_id in envs:
-        ck = os.path.join(root, env_id)
+    names = args.names or sorted(d for d in os.listdir(root) if os.path.isdir(os.path.join(root, d)))
+    for name in names:
+        ck = os.path.join(root, name)
         manifest = load_manifest(ck)
+        env_id = manifest['env_id']
         module = algo_module(manifest['algo'])
         policy = module.load_policy(ck)
         env = module.make_eval_env(manifest)
@@ -52,7 +54,7 @@ def main():
                 out = json.load(f)
             first = evaluate(policy, env, 1, seed=out['offline']['seed'])[0]
             out.setdefault('replays', {})[float_platform()] = first
-            print('%s: first episode on %s: %r' % (env_id, float_platform(), first), flush=True)
+            print('%s: first episode on %s: %r' % (name, float_platform(), first), flush=True)
         else:
             out = verify(env_id, ck, policy, env, args)
         with open(record, 'w') as f:

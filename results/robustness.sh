@@ -6,9 +6,14 @@
 #        wall-clock: about 25 minutes for the four actors, HalfCheetah and Ant 50 s per episode)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-for actor in results/actors/*/; do
-  nice -n 10 .venv/bin/detctl robustness "${actor%/}" --episodes 5 --out results/robustness "$@"
+for actor in results/actors/*/; do   # <env>/ and any <env>-<variant>/ beside it, each under its own name
+  name=$(basename "$actor")
+  nice -n 10 .venv/bin/detctl robustness "${actor%/}" --episodes 5 --out results/robustness --name "$name" "$@"
 done
-.venv/bin/python -m policies.robustness summary results/robustness/{Hopper,HalfCheetah,Ant,Humanoid}-v5.csv \
-  > results/robustness/summary.md
+shopt -s nullglob
+tables=()
+for env in Hopper HalfCheetah Ant Humanoid; do   # each env's default actor, then those beside it
+  tables+=(results/robustness/$env-v5.csv results/robustness/$env-v5-*.csv)
+done
+.venv/bin/python -m policies.robustness summary "${tables[@]}" > results/robustness/summary.md
 cat results/robustness/summary.md

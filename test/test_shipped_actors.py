@@ -1,4 +1,4 @@
-"""Every shipped actor (results/actors/<env>/) loads as `detctl eval` loads it, replays its verified offline
+"""Every shipped actor (results/actors/<env>/, and <env>-<variant>/ beside an env's default) loads as `detctl eval` loads it, replays its verified offline
 episode bit for bit (on a float platform the record has a replay for; elsewhere inside the verified band,
 policies.ship.check_replay), and its recorded deployment over topics matched `detctl eval` exactly.
 
@@ -39,8 +39,9 @@ def offline_first_episode(actor_dir, manifest, seed):
 def test_shipped_actor_replays_its_verified_episode(actor_dir):
     manifest = json.load(open(os.path.join(actor_dir, 'manifest.json')))
     verified = json.load(open(os.path.join(actor_dir, 'verification.json')))
-    assert manifest['env_id'] == os.path.basename(actor_dir)
-    assert manifest['serve'] == {'network': 'actor', 'dtype': 'float32'}
+    name = os.path.basename(actor_dir)
+    assert name == manifest['env_id'] or name.startswith(manifest['env_id'] + '-'), (name, manifest['env_id'])
+    assert manifest['serve'] == {'network': 'policy' if manifest['algo'] == 'td7' else 'actor', 'dtype': 'float32'}
     # the deployment over topics returned exactly what `detctl eval` returns, every episode
     topics = verified['topics']
     assert topics['returncode'] == 0
