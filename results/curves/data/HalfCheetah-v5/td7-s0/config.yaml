@@ -9,7 +9,7 @@ checkpoint_reset_weight: 0.9
 checkpoint_switch_updates: 750000
 command: /work/main/.venv/bin/detctl train --algo td7 --seed 0 --run-dir /root/detctl-runs/HalfCheetah-v5/td7-s0
   --no-progress --set checkpoint_every=10000 --set total_steps=300000 --set threads=1
-  --env HalfCheetah-v5
+  --resume /root/detctl-runs/HalfCheetah-v5/td7-s0/checkpoints/latest
 critic_hidden: 256
 critic_lr: 0.0003
 enc_hidden: 256
@@ -36,7 +36,7 @@ randomize:
   friction_scale: null
   mass_scale: null
   obs_noise: null
-resume: null
+resume: /root/detctl-runs/HalfCheetah-v5/td7-s0/checkpoints/latest
 run_dir: /root/detctl-runs/HalfCheetah-v5/td7-s0
 sale: true
 save_replay: true
