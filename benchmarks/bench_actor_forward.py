@@ -31,8 +31,8 @@ def main():
 
 
 def measure(path, calls):
-    from policies.actor import load_actor
-    actor = load_actor(path)
+    from policies.actor import DeterministicActor
+    actor = DeterministicActor.from_checkpoint(path)   # the network's forward alone (input: any action history too)
     obs = np.random.default_rng(0).normal(size=(calls, actor.obs_dim))
 
     def torch_forward(o):

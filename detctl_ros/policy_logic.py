@@ -334,6 +334,16 @@ class Served:
         if self.remembers:
             self.actor.reset()
 
+    def remember_sent(self, effort):
+        """A command the actor did not produce (a fallback) went out: it is one of the last commands too."""
+        if self.remembers:
+            self.actor.history.push(self.efforts.amap.effort_to_ctrl(effort))
+
+    def continue_memory(self, previous):
+        """Hot reload: the commands `previous` sent are still the last ones sent."""
+        if self.remembers and previous.remembers:
+            self.actor.history.continue_from(previous.actor.history)
+
     def action(self, obs):
         if self.explore is not None and self.explore.warming_up():
             return self.explore(None)  # uniform in the box: the actor is not consulted
@@ -417,12 +427,14 @@ class PolicyCore:
         self.answered = 0
         self.republished = 0      # same-stamp states not answered twice (the lockstep handshake)
         self.blocked = None       # reason string: every state gets the safe fallback (spec mismatch)
+        self.episode_ended_at = None   # stamp of a simulator's last episode state, until a later one is answered
 
     def swap(self, served):
         """Atomically serve another checkpoint from the next message on (command joints must match)."""
         if served.efforts.command_joints != self.served.efforts.command_joints:
             raise ValueError('new checkpoint commands %s, node commands %s' % (
                 served.efforts.command_joints, self.served.efforts.command_joints))
+        served.continue_memory(self.served)
         self.served = served
         self.pending = None
 
@@ -548,6 +560,9 @@ class PolicyCore:
         # lockstep handshake) must not inject a second, different command into the same simulation step.
         self.gate.accept(stamp_ns)
         self.sent = (stamp_ns, d.effort)
+        if d.effort is not None and d.action is None:
+            self._begin(stamp_ns)
+            self.served.remember_sent(d.effort)   # a fallback: what the actor will read as its last command
         return d
 
     def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None, bad=None):
@@ -556,6 +571,7 @@ class PolicyCore:
         return d
 
     def _decide(self, stamp_ns, names, position, velocity, effort, now_ns, odom, extra, bad):
+        self._begin(stamp_ns)
         if bad is not None:
             return self._answered(stamp_ns, bad)
         if self.blocked:
@@ -608,14 +624,26 @@ class PolicyCore:
         self.answered += 1
         return Decision(eff, obs=obs, action=action)
 
-    def episode_start(self):
-        """A simulator's episode ended (its `episodes` summary): the next state begins a new one."""
-        self.served.reset_memory()
+    def episode_start(self, last_stamp_ns=None):
+        """A simulator's episode ended at the state stamped `last_stamp_ns` (its `episodes` summary): the first
+        state after it begins a new one. The summary may come before that last state is answered (both
+        taken in one pass), so the record is cleared then, not now; None: clear it now."""
+        if last_stamp_ns is None:
+            self.served.reset_memory()
+        else:
+            self.episode_ended_at = int(last_stamp_ns)
+
+    def _begin(self, stamp_ns):
+        """Clear the record before the first answer after a simulator's episode end."""
+        if self.episode_ended_at is not None and stamp_ns > self.episode_ended_at:
+            self.episode_ended_at = None
+            self.served.reset_memory()
 
     def reset_inputs(self):
         """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again) and the
         actor's record of its last actions."""
         self.served.reset_memory()
+        self.episode_ended_at = None
         self.gate.reset()
         self.sent = None
         self.odom.clear()

@@ -450,8 +450,15 @@ class PolicyNode(LifecycleNode):
                                   '[%d so far]' % (stamp_ns, waited, self.resends), throttle_duration_sec=1.0)
 
     def on_episode(self, msg):
-        if self.core is not None:
-            self.core.episode_start()
+        if self.core is None:
+            return
+        try:
+            last = int(json.loads(msg.data)['stamp_ns'])
+        except (ValueError, TypeError, KeyError) as e:
+            self.get_logger().warning('episodes summary without a readable stamp_ns (%s): the action record '
+                                      'is cleared now' % e, throttle_duration_sec=10.0)
+            last = None
+        self.core.episode_start(last)
 
     def on_odom(self, msg):
         core = self.core
@@ -824,8 +831,7 @@ def abandon(node):
 
 def hot_subscriptions(node):
     """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
-    # episodes first: a summary taken with the next episode's first state is seen before that state
-    return [(node.sub_episodes, node.on_episode), (node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom),
+    return [(node.sub_joints, node.on_joint_state), (node.sub_episodes, node.on_episode), (node.sub_odom, node.on_odom),
             (node.sub_extras, node.on_extras)]
 
 

@@ -47,6 +47,15 @@ class History:
         self.values[self.act_dim:] = self.values[:-self.act_dim].copy()
         self.values[:self.act_dim] = a
 
+    def continue_from(self, other):
+        """Take over another record of the same actions (a reloaded actor keeps the commands already sent):
+        as many of its newest entries as both hold; nothing where the action bounds differ."""
+        same = other.act_dim == self.act_dim and np.array_equal(other.low, self.low)
+        if same and np.array_equal(other.high, self.high):
+            n = min(self.values.size, other.values.size)
+            self.values[:] = 0.0
+            self.values[:n] = other.values[:n]
+
     def extend(self, obs):
         """The actor's input: the observation (flattened) followed by the record."""
         return np.concatenate([np.asarray(obs, dtype=np.float64).reshape(-1), self.values])
@@ -80,10 +89,13 @@ class RememberingActor:
             raise ValueError('observation has shape %s, actor expects (%d,) (plus its %d remembered actions)'
                              % (np.shape(obs), self.obs_dim, self.history.steps))
         action = self.actor.act(self.history.extend(x))
-        self.history.push(action)
+        if np.isfinite(action).all():   # else the caller's fallback is the command sent (and recorded)
+            self.history.push(action)
         return action
 
     def __getattr__(self, name):   # network, plan, path, ...: the wrapped actor's
+        if name == 'actor':        # not set yet (copy, unpickling): no recursion
+            raise AttributeError(name)
         return getattr(self.actor, name)
 
 

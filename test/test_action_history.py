@@ -51,15 +51,18 @@ def _actor(obs_dim, act_dim, low, high):
     return DeterministicActor(net, {'low': list(low), 'high': list(high)})
 
 
-def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs():
+@pytest.mark.parametrize('env_id', ['Hopper-v5', 'InvertedPendulum-v5'])   # actions in [-1, 1] / [-3, 3]
+def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs(env_id):
     """A RememberingActor on the plain env gives, command for command, the bytes the bare network gives on the
     training env's extended observation; reset() starts each episode from no commands."""
-    low, high = np.full(3, -1.0), np.full(3, 1.0)
-    bare = _actor(11 + 2 * 3, 3, low, high)
+    space = gym.make(env_id)
+    obs_dim, act_dim = space.observation_space.shape[0], space.action_space.shape[0]
+    low, high = space.action_space.low.astype(np.float64), space.action_space.high.astype(np.float64)
+    bare = _actor(obs_dim + 2 * act_dim, act_dim, low, high)
     served = with_memory(bare, steps=2)
-    assert isinstance(served, RememberingActor) and served.obs_dim == 11
+    assert isinstance(served, RememberingActor) and served.obs_dim == obs_dim
     for seed in (0, 1):   # two episodes: the second must not see the first one's commands
-        plain, extended = gym.make('Hopper-v5'), make_env('Hopper-v5', action_history=2)
+        plain, extended = gym.make(env_id), make_env(env_id, action_history=2)
         o1, _ = plain.reset(seed=seed)
         o2, _ = extended.reset(seed=seed)
         served.reset()
@@ -72,7 +75,54 @@ def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs():
                 assert t1 and t2
                 break
     with pytest.raises(ValueError, match='remembered actions'):
-        served.act(np.zeros(17))
+        served.act(np.zeros(obs_dim + 2 * act_dim))
+
+
+def _remembering_hopper(seed=0, steps=2):
+    from policies.networks import Actor, actor_spec
+    from sim_bridge import spec as S
+    sp = S.env_spec('Hopper-v5', {})
+    act = sp['action_spec']
+    torch.manual_seed(seed)
+    net = Actor(11 + steps * 3, 3, (64, 64), act['low'], act['high'])
+    manifest = {'env_id': 'Hopper-v5', 'env_kwargs': {}, 'algo': 'td3', **sp, 'action_history': steps,
+                'networks': {'actor': actor_spec(11 + steps * 3, 3, (64, 64), act['low'], act['high'])},
+                'weights_sha256': 'test%d' % seed, 'env_steps': 0}
+    from policies.actor import DeterministicActor
+    return with_memory(DeterministicActor(net, act, manifest))
+
+
+def test_policy_core_record_episode_end_fallbacks_and_hot_reload():
+    """policy_node's decisions: the record is cleared before the first state after a simulator's episode end
+    even when the summary is taken before that episode's last state is answered; a fallback command sent is
+    recorded (in the actor's units); a hot reload keeps the commands already sent."""
+    from detctl_ros.policy_logic import PolicyCore, Served
+    from test_policy_node_logic import ros_view
+    SEC = 1_000_000_000
+    core = PolicyCore(Served(_remembering_hopper(), 'a'))
+    env = gym.make('Hopper-v5')
+    env.reset(seed=0)
+    names, pos, vel, _ = ros_view(env)
+    record = lambda: core.served.actor.history.values.copy()
+    d1 = core.on_joint_state(1 * SEC, names, pos, vel)
+    assert d1.reason is None
+    np.testing.assert_array_equal(record()[:3], d1.action)
+    core.episode_start(2 * SEC)        # the summary of an episode whose last state (2 s) is not answered yet
+    d2 = core.on_joint_state(2 * SEC, names, pos, vel)
+    np.testing.assert_array_equal(record(), np.concatenate([d2.action, d1.action]))   # still this episode's
+    d3 = core.on_joint_state(3 * SEC, names, pos, vel)    # the next episode's first state
+    np.testing.assert_array_equal(record(), np.concatenate([d3.action, np.zeros(3)]))
+    # a fallback (NaN in a joint the observation reads): zero effort sent, zero recorded
+    bad = pos.copy()
+    bad[3] = np.nan
+    d4 = core.on_joint_state(4 * SEC, names, bad, vel)
+    assert d4.reason == 'non_finite' and not d4.effort.any()
+    np.testing.assert_array_equal(record(), np.concatenate([np.zeros(3), d3.action]))
+    # hot reload: another actor with the same joints continues the record
+    core.swap(Served(_remembering_hopper(seed=1), 'b'))
+    np.testing.assert_array_equal(record(), np.concatenate([np.zeros(3), d3.action]))
+    core.reset_inputs()                # deactivation
+    np.testing.assert_array_equal(record(), np.zeros(6))
 
 
 def test_manifest_steps_are_checked():
@@ -123,3 +173,30 @@ def test_episodes_over_topics_equal_detctl_eval(tmp_path_factory, tmp_path):
     finally:
         bridge.stop()
         policy.stop()
+
+
+def test_sim_policy_episodes_equal_detctl_eval(tmp_path_factory, tmp_path):
+    """sim_policy (bridge and policy in one process and thread): an episode's summary and its last state are
+    taken in the same pass, and the record must be cleared after that state's answer, not before. Three
+    episodes, each `detctl eval`'s bit for bit."""
+    from policy_node_harness import Proc, ckpt_for
+    from test_policy_node_lockstep import EpisodeProbe, detctl_eval
+    from std_srvs.srv import Trigger
+    ckpt = ckpt_for(tmp_path_factory, 'Hopper-v5', extra=('--set', 'action_history=2'))
+    probe = EpisodeProbe()
+    proc = Proc('sim_policy', {'checkpoint': ckpt, 'env': 'Hopper-v5', 'seed': 6, 'start_paused': True},
+                str(tmp_path))
+    try:
+        probe.wait_for_node()
+        node = probe.node
+        assert probe.spin_until(lambda: node.count_publishers('episodes') or not proc.alive(), 60), proc.text()
+        assert probe.spin_until(lambda: probe.state() == 'active', 20), proc.text()
+        probe.spin_for(0.5)
+        assert probe.call(node.create_client(Trigger, '/resume'), Trigger.Request(), 30).success
+        assert probe.spin_until(lambda: len(probe.episodes) >= 3 or not proc.alive(), 120), proc.text()
+        for ep in probe.episodes[:3]:
+            want_ret, want_len = detctl_eval(ckpt, ep['seed'])
+            assert (ep['return'], ep['length']) == (want_ret, want_len), (ep, want_ret, want_len)
+    finally:
+        probe.close()
+        proc.stop()

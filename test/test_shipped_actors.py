@@ -1,6 +1,7 @@
-"""Every shipped actor (results/actors/<env>/, and <env>-<variant>/ beside an env's default) loads as `detctl eval` loads it, replays its verified offline
-episode bit for bit (on a float platform the record has a replay for; elsewhere inside the verified band,
-policies.ship.check_replay), and its recorded deployment over topics matched `detctl eval` exactly.
+"""Every shipped actor (results/actors/<env>/, and <env>-<variant>/ beside an env's default) loads as `detctl
+eval` loads it, replays its verified offline episode bit for bit (on a float platform the record has a replay
+for; elsewhere inside the verified band, policies.ship.check_replay), and its recorded deployment over topics
+matched `detctl eval` exactly.
 
 The demo's actor is also deployed here, one episode over topics (sim_bridge + policy_node, real processes,
 loopback DDS), which must return exactly what the offline evaluation returns today. The other actors' topic
