@@ -17,7 +17,7 @@ sys.path.insert(0, os.path.dirname(HERE))
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument('env')
+    ap.add_argument('name', help='actor directory under results/actors (<env> or <env>-<variant>)')
     ap.add_argument('--frames', type=int, default=8)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--scale', type=int, default=2, help='keep every k-th pixel (smaller file)')
@@ -28,7 +28,7 @@ def main():
     from policies.actor import load_actor
     from policies.ddpg import make_eval_env
     from policies.evaluate import run_episode
-    ckpt = os.path.join(HERE, 'actors', args.env)
+    ckpt = os.path.join(HERE, 'actors', args.name)
     actor = load_actor(ckpt)
     env = make_eval_env(actor.manifest, render_mode='rgb_array')
     frames = []
@@ -44,7 +44,7 @@ def main():
     out = os.path.join(ckpt, 'frames.png')
     imageio.imwrite(out, strip)
     print('%s: episode seed %d, return %.3f, %d steps; frames %s -> %s' % (
-        args.env, args.seed, ret, length, pick.tolist(), out))
+        args.name, args.seed, ret, length, pick.tolist(), out))
 
 
 if __name__ == '__main__':
