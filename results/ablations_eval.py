@@ -4,6 +4,9 @@ and a table on stdout. The training-time evaluations in evals.csv use held-out s
 
     .venv/bin/python results/ablations_eval.py            # both tables
     .venv/bin/python results/ablations_eval.py --curves   # only the training-eval summary (no detctl eval)
+    RUNS_ROOT=$HOME/detctl-runs .venv/bin/python results/ablations_eval.py --td7
+        # TD7's ablation on HalfCheetah-v5 (results/td7.sh: TD7 and TD7 without one component each), curves
+        # from results/curves/data/, into results/ablations/td7_evals.json
 
 Also prints, from the committed curves (results/ablations/data/<env>/<run>/evals.csv), each run's best
 training-time evaluation and the mean of its evaluations from 200k to 300k steps, one row per step (runs made
@@ -20,6 +23,7 @@ RUNS = [('Hopper-v5', 'ddpg-seed-C10-s0'), ('Hopper-v5', 'ddpg-seed-C50-s0'),
         ('HalfCheetah-v5', 'ddpg-seed-plain-s0'), ('HalfCheetah-v5', 'ddpg-seed-delayed-smooth-s0'),
         ('HalfCheetah-v5', 'ddpg-seed-wd0.0002-s0'), ('HalfCheetah-v5', 'ddpg-seed-wd0.001-s0'),
         ('Hopper-v5', 'a3c-s0'), ('Humanoid-v5', 'ddpg-seed-plain-s0'), ('Humanoid-v5', 'ddpg-seed-delayed-smooth-s0')]
+TD7_RUNS = [('HalfCheetah-v5', 'td7-%s-s0' % v if v else 'td7-s0') for v in ('', 'nosale', 'nolap', 'nockpt', 'noclip')]
 
 
 def detctl_eval(path):
@@ -31,9 +35,9 @@ def detctl_eval(path):
     return {'mean': d['mean'], 'std': d['std'], 'returns': d['returns']}
 
 
-def training_evals(env, run, lo=200_000, hi=300_000):
+def training_evals(env, run, lo=200_000, hi=300_000, data='ablations/data'):
     """(best mean, mean over lo..hi) of a run's evals.csv, each step once (the last row of a step wins)."""
-    path = os.path.join(ROOT, 'results', 'ablations', 'data', env, run, 'evals.csv')
+    path = os.path.join(ROOT, 'results', data, env, run, 'evals.csv')
     if not os.path.exists(path):
         return None
     by_step = {}
@@ -45,18 +49,20 @@ def training_evals(env, run, lo=200_000, hi=300_000):
 
 
 def main():
-    for env, run in RUNS:
-        r = training_evals(env, run)
+    td7 = '--td7' in sys.argv[1:]
+    runs, data = (TD7_RUNS, 'curves/data') if td7 else (RUNS, 'ablations/data')
+    for env, run in runs:
+        r = training_evals(env, run, data=data)
         if r is not None:
             print('training evals %-40s best %8.1f, mean over 200k-300k %7.0f (%d evaluations)' % (
                 env + '/' + run, *r))
     if '--curves' in sys.argv[1:]:
         return 0
-    dest = os.path.join(ROOT, 'results', 'ablations', 'evals.json')
+    dest = os.path.join(ROOT, 'results', 'ablations', 'td7_evals.json' if td7 else 'evals.json')
     results = json.load(open(dest)) if os.path.exists(dest) else {}
-    for env, run in RUNS:
+    for env, run in runs:
         for ckpt in ('best', 'final'):
-            path = os.path.join('runs', 'results', env, run, ckpt)
+            path = os.path.join(os.environ.get('RUNS_ROOT', os.path.join('runs', 'results')), env, run, ckpt)
             if not os.path.exists(os.path.join(ROOT, path, 'manifest.json')):
                 continue
             step = json.load(open(os.path.join(ROOT, path, 'manifest.json'))).get('env_steps')
