@@ -3,7 +3,7 @@
 # friction scaling, 5 episodes per row (seeds 0..4), into results/robustness/<env>.{csv,md,png,obs_std.json},
 # then results/robustness/summary.md (% of nominal side by side).
 # Usage: results/robustness.sh [--realtime]   (--realtime adds the rows over topics, 0 and 2 busy cores;
-#        wall-clock: about 25 minutes for the four actors, HalfCheetah and Ant 50 s per episode)
+#        wall-clock: about 5 minutes per actor with --realtime, HalfCheetah and Ant 50 s per episode)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 for actor in results/actors/*/; do   # <env>/ and any <env>-<variant>/ beside it, each under its own name
