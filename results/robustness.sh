@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Robustness matrix of every shipped actor (results/actors/*): observation noise, action delay, mass and
-# friction scaling, 5 episodes per row (seeds 0..4), into results/robustness/<env>.{csv,md,png,obs_std.json},
+# friction scaling, 5 episodes per row (seeds 0..4), into results/robustness/<name>.{csv,md,png,obs_std.json},
 # then results/robustness/summary.md (% of nominal side by side).
 # Usage: results/robustness.sh [--realtime]   (--realtime adds the rows over topics, 0 and 2 busy cores;
 #        wall-clock: about 5 minutes per actor with --realtime, HalfCheetah and Ant 50 s per episode)
