@@ -36,9 +36,10 @@ def rows():
     root = os.path.join(HERE, 'actors')
     for env in SEED:
         yield env, env, _load(env)
-        for name in sorted(os.listdir(root)):
-            if name.startswith(env + '-') and _load(name) is not None:
-                yield env, name, _load(name)
+        for name in sorted(n for n in os.listdir(root) if n.startswith(env + '-')):
+            m = _load(name)
+            if m is not None:
+                yield env, name, m
 
 
 MARKER = '<!-- collect.py output -->'
