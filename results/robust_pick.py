@@ -5,7 +5,7 @@ when it holds every --hold row and its nominal mean is at least --min-nominal. C
 fraction of the requirements met at their worst point, min(nominal / min-nominal, row % / pct for each
 held row) (>= 1: shippable), then by the nominal mean.
 
-    .venv/bin/python results/robust_pick.py ~/detctl-runs/snap/matrices/Hopper-v5-td3-drhist-s0-*.csv \
+    .venv/bin/python results/robust_pick.py ~/detctl-runs/matrices/Hopper-v5-td3-drhist-s0-*.csv \
         --hold 'action delay 2' 'friction x1.3' 'mass x0.8' --min-nominal 3484
 """
 import argparse

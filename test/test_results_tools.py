@@ -1,11 +1,13 @@
 """results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes;
 results/time_to_score.py: the first evaluation at a score and the seconds to it; results/train.sh: which checkpoint
-a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights."""
+a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights; results/robust_pick.py: ranking
+candidate robust actors by their matrices."""
 import os
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'results'))
+import robust_pick  # noqa: E402 - importable once sys.path names results/
 import time_to_score  # noqa: E402 - importable once sys.path names results/
 import wallclock  # noqa: E402 - importable once sys.path names results/
 
@@ -155,3 +157,28 @@ def test_plot_and_compare_refuse_bad_run_directories_with_one_line(tmp_path, cap
     assert not os.path.exists(png)
     assert cli.main(['compare', str(good), str(good), '--out', png]) == 0   # the good one still compares
     assert os.path.exists(png)
+
+
+def _matrix(tmp_path, name, nominal, delay2, mass):
+    from policies.robustness import row, write_csv
+    rows = [row('nominal', [nominal]), row('action delay 2', [delay2], nominal), row('mass x0.8', [mass], nominal)]
+    return write_csv(rows, str(tmp_path / ('%s.csv' % name)))
+
+
+def test_robust_pick_ranks_by_the_worst_requirement_and_says_which_are_shippable(tmp_path, capsys):
+    standing = _matrix(tmp_path, 'standing', 300.0, 300.0, 300.0)      # holds every row, far below the nominal bar
+    fragile = _matrix(tmp_path, 'fragile', 3600.0, 360.0, 3500.0)      # delay 2 at 10 %
+    robust = _matrix(tmp_path, 'robust', 3500.0, 3150.0, 2975.0)       # 90 % and 85 %, nominal 3500 / 3400: shippable
+    hold = ['--hold', 'action delay 2', 'mass x0.8', '--min-nominal', '3400']
+    assert robust_pick.main([standing, fragile, robust] + hold) == 0
+    table = capsys.readouterr().out.splitlines()
+    assert [line.split(' | ')[0] for line in table[2:]] == ['| robust', '| fragile', '| standing'], table
+    assert table[2].endswith('| 90 % | 85 % | 1.03 | yes |') and table[3].endswith('| no |'), table
+    assert robust_pick.main([standing, fragile] + hold) == 1   # none shippable: exit status 1
+    capsys.readouterr()
+    try:
+        robust_pick.main([robust, '--hold', 'friction x1.3'])
+    except SystemExit as e:
+        assert 'no row friction x1.3' in str(e)
+    else:
+        raise AssertionError('a missing row must be refused')
