@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # TD7's results runs at its published settings, 300k env steps each, one torch thread each, resumable
-# (results/train.sh; rerun to continue, a finished run is skipped). Two lanes, one per core, each in the
+# (results/train.sh; rerun to continue, a finished run is skipped, here or, by its committed
+# curves, on another machine). Two lanes, one per core, each in the
 # order the runs are wanted: a first seed on every env, then the ablation on HalfCheetah (TD7 without one
 # component each), then seeds 1-2 on Hopper and HalfCheetah.
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/td7.sh 1 >> ~/detctl-runs/logs/td7_lane1.log 2>&1 &
@@ -14,6 +15,11 @@ run() {  # name env seed [args...]
   local final=$ROOT/$env/$name/final/manifest.json
   if [ -f "$final" ] && .venv/bin/python -c 'import json, sys; sys.exit(json.load(open(sys.argv[1])).get("env_steps", 0) < int(sys.argv[2]))' "$final" "$STEPS"; then
     echo "== $env $name: done"; return
+  fi
+  # finished on another machine: its curves are committed (results/curves.sh) up to the last evaluation
+  local evals=results/curves/data/$env/$name/evals.csv
+  if [ -z "${RERUN:-}" ] && [ -f "$evals" ] && [ "$(tail -n 1 "$evals" | cut -d, -f1)" -ge "$STEPS" ] 2>/dev/null; then
+    echo "== $env $name: done (committed in $evals; RERUN=1 trains it again)"; return
   fi
   echo "== $env $name ($(date -u +%H:%M))"
   RUN_NAME=$name results/train.sh td7 "$env" "$seed" --set total_steps="$STEPS" --set threads=1 "$@"
