@@ -14,45 +14,53 @@ import argparse
 import os
 import sys
 
+import gymnasium as gym
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from policies.evaluate import run_episode  # noqa: E402
+from policies.randomization import DomainRandomization  # noqa: E402
 
 
-def depths(data):
-    return [-data.contact[i].dist for i in range(data.ncon)]
+class ContactDepths(gym.Wrapper):
+    """Records the depth of every contact (mm) after each step."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.seen = []
+
+    def step(self, action):
+        out = self.env.step(action)
+        data = self.env.unwrapped.data
+        self.seen += [-1000.0 * data.contact[i].dist for i in range(data.ncon)]
+        return out
+
+
+def friction_scaled(env_id, scale, cone=None):
+    env = ContactDepths(DomainRandomization(gym.make(env_id), friction_scale=scale))
+    if cone is not None:
+        env.unwrapped.model.opt.cone = cone
+    return env
 
 
 def standing_depth_mm(env_id, scale, cone):
-    import gymnasium as gym
-    from policies.randomization import DomainRandomization
-    env = DomainRandomization(gym.make(env_id), friction_scale=scale)
-    env.unwrapped.model.opt.cone = cone
+    env = friction_scaled(env_id, scale, cone)
     env.reset(seed=0)
     for _ in range(60):
+        env.seen = []
         env.step(np.zeros(env.action_space.shape))
-    out = 1000.0 * max(depths(env.unwrapped.data) or [0.0])
     env.close()
-    return out
+    return max(env.seen or [0.0])
 
 
 def episode_depths_mm(actor_dir, env_id, scale, steps=300):
-    import gymnasium as gym
+    """The actor's seed-0 episode as `detctl eval` runs it (policies.evaluate.run_episode), its first `steps`."""
     from policies.actor import load_actor
-    from policies.randomization import DomainRandomization
     policy = load_actor(actor_dir)
-    env = DomainRandomization(gym.make(env_id), friction_scale=scale)
-    obs, _ = env.reset(seed=0)
-    if hasattr(policy, 'reset'):
-        policy.reset()
-    seen = []
-    for t in range(steps):
-        obs, _, terminated, truncated, _ = env.step(policy.act(obs))
-        seen += depths(env.unwrapped.data)
-        if terminated or truncated:
-            break
+    env = friction_scaled(env_id, scale)
+    _, length = run_episode(policy, env, seed=0, max_steps=steps, action_spec=getattr(policy, 'action_spec', None))
     env.close()
-    return 1000.0 * max(seen), 1000.0 * float(np.median(seen)), t + 1
+    return max(env.seen), float(np.median(env.seen)), length
 
 
 def main(argv=None):
