@@ -24,7 +24,7 @@ def score(rows, hold, pct, min_nominal):
     nominal = rows[0]['mean']
     held = [by_name[h]['pct_of_nominal'] for h in hold]
     worst = min([h / pct for h in held] + ([nominal / min_nominal] if min_nominal > 0 else []))
-    return worst >= 1.0, (worst, nominal), nominal, held
+    return worst, nominal, held
 
 
 def main(argv=None):
@@ -35,17 +35,14 @@ def main(argv=None):
     p.add_argument('--min-nominal', type=float, default=0.0, help='nominal mean it needs (> 0)')
     p.add_argument('--top', type=int, default=10)
     args = p.parse_args(argv)
-    ranked = []
-    for path in args.matrices:
-        ok, key, nominal, held = score(read_csv(path), args.hold, args.pct, args.min_nominal)
-        ranked.append((key, ok, os.path.splitext(os.path.basename(path))[0], nominal, held))
-    ranked.sort(key=lambda c: c[0], reverse=True)
+    ranked = sorted(((*score(read_csv(path), args.hold, args.pct, args.min_nominal),
+                      os.path.splitext(os.path.basename(path))[0]) for path in args.matrices), reverse=True)
     print('| candidate | nominal | %s | worst / required | shippable |' % ' | '.join(args.hold))
     print('|---|---|%s---|---|' % ('---|' * len(args.hold)))
-    for key, ok, name, nominal, held in ranked[:args.top]:
-        print('| %s | %.0f | %s | %.2f | %s |' % (name, nominal, ' | '.join('%.0f %%' % h for h in held), key[0],
-                                                'yes' if ok else 'no'))
-    return 0 if ranked and ranked[0][1] else 1
+    for worst, nominal, held, name in ranked[:args.top]:
+        print('| %s | %.0f | %s | %.2f | %s |' % (name, nominal, ' | '.join('%.0f %%' % h for h in held), worst,
+                                                'yes' if worst >= 1.0 else 'no'))
+    return 0 if ranked and ranked[0][0] >= 1.0 else 1
 
 
 if __name__ == '__main__':

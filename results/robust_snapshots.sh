@@ -9,7 +9,6 @@ set -u
 cd "$(dirname "$0")/.."
 ROOT=${RUNS_ROOT:-runs/results}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-mkdir -p "$ROOT/matrices"
 steps_of() { .venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["env_steps"])' "$1" 2>/dev/null; }
 while true; do
   for run in "$@"; do

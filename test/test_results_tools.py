@@ -5,6 +5,8 @@ candidate robust actors by their matrices."""
 import os
 import sys
 
+import pytest
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, 'results'))
 import robust_pick  # noqa: E402 - importable once sys.path names results/
@@ -176,9 +178,5 @@ def test_robust_pick_ranks_by_the_worst_requirement_and_says_which_are_shippable
     assert table[2].endswith('| 90 % | 85 % | 1.03 | yes |') and table[3].endswith('| no |'), table
     assert robust_pick.main([standing, fragile] + hold) == 1   # none shippable: exit status 1
     capsys.readouterr()
-    try:
+    with pytest.raises(SystemExit, match='no row friction x1.3'):   # a missing row is refused
         robust_pick.main([robust, '--hold', 'friction x1.3'])
-    except SystemExit as e:
-        assert 'no row friction x1.3' in str(e)
-    else:
-        raise AssertionError('a missing row must be refused')
