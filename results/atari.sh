@@ -15,7 +15,7 @@ run() {  # game steps [extra detctl train args...]
   local final=runs/results/$game/dddqn-s0/final/manifest.json
   if [ -e "$final" ]; then
     local done_steps
-    done_steps=$(.venv/bin/python -c "import json,sys; print(json.load(open(sys.argv[1]))['env_steps'])" "$final")
+    done_steps=$(.venv/bin/python results/env_steps.py "${final%/manifest.json}")
     if [ "$done_steps" -ge "$steps" ]; then
       echo "== $game: done ($(date -u +%H:%M))"; return
     fi

@@ -9,10 +9,9 @@ set -u
 cd "$(dirname "$0")/.."
 ROOT=${RUNS_ROOT:-runs/results}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-steps_of() { .venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["env_steps"])' "$1" 2>/dev/null; }
 while true; do
   for run in "$@"; do
-    s=$(steps_of "$ROOT/$run/checkpoints/latest/manifest.json") || continue
+    s=$(.venv/bin/python results/env_steps.py "$ROOT/$run/checkpoints/latest" 2>/dev/null) || continue
     [ -d "$ROOT/$run/stopped-$s" ] || results/snapshot.sh "$ROOT/$run" > /dev/null || continue
     for d in "$ROOT/$run"/stopped-*/; do
       d=${d%/}; s=${d##*stopped-}; name=${run//\//-}-$s

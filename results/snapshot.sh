@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 run=${1:?usage: results/snapshot.sh RUN_DIR}
 src=$run/checkpoints/latest
 [ -f "$src/manifest.json" ] && [ -f "$src/weights.safetensors" ] || { echo "no checkpoint in $src" >&2; exit 1; }
-steps=$(.venv/bin/python -c 'import json, sys; print(int(json.load(open(sys.argv[1]))["env_steps"]))' "$src/manifest.json")
+steps=$(.venv/bin/python results/env_steps.py "$src")
 dst=$run/stopped-$steps
 tmp=$dst.tmp.$$
 rm -rf "$tmp"; mkdir -p "$tmp"

@@ -12,8 +12,7 @@ STEPS=${STEPS:-300000}
 ROOT=${RUNS_ROOT:-runs/results}
 run() {  # name env seed [args...]
   local name=$1 env=$2 seed=$3; shift 3
-  local final=$ROOT/$env/$name/final/manifest.json
-  if [ -f "$final" ] && .venv/bin/python -c 'import json, sys; sys.exit(json.load(open(sys.argv[1])).get("env_steps", 0) < int(sys.argv[2]))' "$final" "$STEPS"; then
+  if [ "$(.venv/bin/python results/env_steps.py "$ROOT/$env/$name/final" 2>/dev/null)" -ge "$STEPS" ] 2>/dev/null; then
     echo "== $env $name: done"; return
   fi
   # finished on another machine: its curves are committed (results/curves.sh) up to the last evaluation

@@ -13,19 +13,7 @@ run=${RUNS_ROOT:-runs/results}/$env/${RUN_NAME:-$algo-s$seed}   # RUN_NAME: vari
 args=(--algo "$algo" --seed "$seed" --run-dir "$run" --no-progress --set checkpoint_every=10000 "$@")
 # Resume from the newer of the last periodic checkpoint and a finished run's final state, by their manifests'
 # env_steps (a finished run is extended by rerunning with a larger --set total_steps=...).
-latest=$(.venv/bin/python -c '
-import json, os, sys
-def env_steps(d):
-    try:
-        with open(os.path.join(d, "manifest.json")) as f:
-            m = json.load(f)
-    except (OSError, ValueError):
-        return -1
-    return m.get("env_steps", -1) if isinstance(m, dict) and m.get("resumable") else -1
-found = [d for d in (os.path.join(sys.argv[1], "checkpoints", "latest"), os.path.join(sys.argv[1], "final"))
-         if env_steps(d) >= 0]
-print(max(found, key=env_steps) if found else "")
-' "$run")
+latest=$(.venv/bin/python results/env_steps.py --newest-resumable "$run/checkpoints/latest" "$run/final")
 if [ -n "$latest" ]; then
   exec .venv/bin/detctl train "${args[@]}" --resume "$latest"
 else

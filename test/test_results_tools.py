@@ -1,7 +1,7 @@
 """results/wallclock.py: a run's training seconds from its CSV logs, over old- and new-style resumes;
-results/time_to_score.py: the first evaluation at a score and the seconds to it; results/train.sh: which checkpoint
-a rerun resumes from; results/snapshot.sh: keeping a checkpoint's weights; results/robust_pick.py: ranking
-candidate robust actors by their matrices."""
+results/time_to_score.py: the first evaluation at a score and the seconds to it; results/env_steps.py: a
+checkpoint's env steps; results/train.sh: which checkpoint a rerun resumes from; results/snapshot.sh: keeping a
+checkpoint's weights; results/robust_pick.py: ranking candidate robust actors by their matrices."""
 import os
 import sys
 
@@ -55,7 +55,8 @@ def _train_sh(tmp_path, checkpoints):
     import shutil
     import subprocess
     (tmp_path / 'results').mkdir()
-    shutil.copy(os.path.join(ROOT, 'results', 'train.sh'), tmp_path / 'results' / 'train.sh')
+    for name in ('train.sh', 'env_steps.py'):
+        shutil.copy(os.path.join(ROOT, 'results', name), tmp_path / 'results' / name)
     fake = tmp_path / '.venv' / 'bin' / 'detctl'
     fake.parent.mkdir(parents=True)
     fake.write_text('#!/bin/sh\necho "$@"\n')
@@ -90,13 +91,30 @@ def test_train_sh_starts_fresh_without_checkpoints(tmp_path):
     assert '--resume' not in args and args[args.index('--env') + 1] == 'Hopper-v5'
 
 
+def test_env_steps_reads_a_manifest_and_refuses_a_missing_or_bad_one(tmp_path, capsys):
+    import env_steps
+    for name, text in (('good', '{"env_steps": 1200, "resumable": true}'), ('actor', '{"env_steps": 1500}'),
+                       ('bad', '{"env_steps": "many"'), ('nosteps', '{"resumable": true}')):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / 'manifest.json').write_text(text)
+    assert env_steps.main([str(tmp_path / 'good')]) == 0 and capsys.readouterr().out == '1200\n'
+    for name in ('bad', 'nosteps', 'absent'):
+        assert env_steps.main([str(tmp_path / name)]) == 1
+        assert 'no manifest.json with env_steps' in capsys.readouterr().err
+    # the newest resumable: 'actor' has more steps but cannot be resumed
+    assert env_steps.main(['--newest-resumable'] + [str(tmp_path / n) for n in ('bad', 'actor', 'good')]) == 0
+    assert capsys.readouterr().out == str(tmp_path / 'good') + '\n'
+    assert env_steps.main(['--newest-resumable', str(tmp_path / 'absent')]) == 0 and capsys.readouterr().out == ''
+
+
 def _snapshot_sh(tmp_path, weights, claimed_sha256):
     """Runs a copy of results/snapshot.sh on a run whose checkpoints/latest holds `weights` and a manifest
     claiming `claimed_sha256` for them."""
     import shutil
     import subprocess
     (tmp_path / 'results').mkdir()
-    shutil.copy(os.path.join(ROOT, 'results', 'snapshot.sh'), tmp_path / 'results' / 'snapshot.sh')
+    for name in ('snapshot.sh', 'env_steps.py'):
+        shutil.copy(os.path.join(ROOT, 'results', name), tmp_path / 'results' / name)
     (tmp_path / '.venv' / 'bin').mkdir(parents=True)
     (tmp_path / '.venv' / 'bin' / 'python').symlink_to(sys.executable)
     latest = tmp_path / 'run' / 'checkpoints' / 'latest'
