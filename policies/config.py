@@ -117,7 +117,8 @@ class RunOptions:
     eval_episodes: int = option(10, 'episodes per evaluation')
     checkpoint_every: int = option(50_000, 'env steps between resumable checkpoints (taken at episode ends)')
     log_every: int = option(1000, 'updates between logged losses')
-    threads: int = option(1, 'torch threads for the updates')
+    threads: int = option(1, 'torch threads for the updates; more than 1 only on cores no other busy process '
+                              'uses (each multi-threaded op waits for its slowest thread)')
     tensorboard: bool = option(True, 'write TensorBoard event files beside the CSV logs')
     progress: bool = option(True, 'progress bar on stderr')
     run_dir: str = option('', 'output directory (set by the CLI)')
