@@ -26,7 +26,7 @@ case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1
                --set 'randomize={action_delay: [0, 2], friction_scale: [0.9, 1.5], mass_scale: [0.75, 1.1]}' \
                --set action_history=2 ;;
   Hopper-v5-friction1.3) RUN_NAME=td3-friction1.3-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
-               --set threads=1 --set 'randomize={friction_scale: [1.3, 1.3]}' ;;
+               --set threads=1 --set total_steps=1000000 --set 'randomize={friction_scale: [1.3, 1.3]}' ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=300000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
   *) echo "the first argument must be Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3 or HalfCheetah-v5" >&2; exit 2 ;;
