@@ -830,8 +830,11 @@ def abandon(node):
 
 
 def hot_subscriptions(node):
-    """What the wait-set loop serves straight off the wait set (detctl_ros.spin)."""
-    return [(node.sub_joints, node.on_joint_state), (node.sub_episodes, node.on_episode), (node.sub_odom, node.on_odom),
+    """What the wait-set loop serves straight off the wait set (detctl_ros.spin), in the order it takes them
+    within one pass: an `episodes` summary before a state, since the bridge publishes an episode's summary
+    before the next episode's first state, and that state must meet a cleared action record (a loaded
+    process often finds both ready in one pass)."""
+    return [(node.sub_episodes, node.on_episode), (node.sub_joints, node.on_joint_state), (node.sub_odom, node.on_odom),
             (node.sub_extras, node.on_extras)]
 
 

@@ -125,6 +125,17 @@ def test_policy_core_record_episode_end_fallbacks_and_hot_reload():
     np.testing.assert_array_equal(record(), np.zeros(6))
 
 
+def test_a_summary_is_taken_before_a_state_that_arrived_with_it():
+    """The wait-set loop takes its hot subscriptions in order, one message each per pass: with the summary
+    first, a next episode's first state that is ready in the same pass meets a cleared record."""
+    from types import SimpleNamespace
+    from detctl_ros.policy_node import hot_subscriptions
+    node = SimpleNamespace(**{'sub_' + k: k for k in ('episodes', 'joints', 'odom', 'extras')},
+                           on_episode=None, on_joint_state=None, on_odom=None, on_extras=None)
+    order = [sub for sub, _ in hot_subscriptions(node)]
+    assert order.index('episodes') < order.index('joints'), order
+
+
 def test_manifest_steps_are_checked():
     assert history_steps({}) == 0 and history_steps({'action_history': 2}) == 2
     for bad in (-1, 1.5, 'two', True):
