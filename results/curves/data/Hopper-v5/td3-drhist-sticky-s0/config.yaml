@@ -7,7 +7,7 @@ checkpoint_every: 10000
 command: '/work/main/.venv/bin/detctl train --algo td3 --seed 0 --run-dir /root/detctl-runs/Hopper-v5/td3-drhist-sticky-s0
   --no-progress --set checkpoint_every=10000 --config paper --set threads=1 --set
   randomize={action_delay: [0, 2], friction_scale: [0.9, 1.5], mass_scale: [0.75,
-  1.1]} --set action_history=2 --env Hopper-v5'
+  1.1]} --set action_history=2 --resume /root/detctl-runs/Hopper-v5/td3-drhist-sticky-s0/checkpoints/latest'
 critic_lr: 0.001
 critic_weight_decay: 0.0
 env_id: Hopper-v5
@@ -40,7 +40,7 @@ randomize:
   mass_scale:
   - 0.75
   - 1.1
-resume: null
+resume: /root/detctl-runs/Hopper-v5/td3-drhist-sticky-s0/checkpoints/latest
 run_dir: /root/detctl-runs/Hopper-v5/td3-drhist-sticky-s0
 save_replay: true
 seed: 0
