@@ -53,10 +53,8 @@ def standing_depth_mm(env_id, scale, cone):
     return max(env.seen or [0.0])
 
 
-def episode_depths_mm(actor_dir, env_id, scale, steps=300):
+def episode_depths_mm(policy, env_id, scale, steps=300):
     """The actor's seed-0 episode as `detctl eval` runs it (policies.evaluate.run_episode), its first `steps`."""
-    from policies.actor import load_actor
-    policy = load_actor(actor_dir)
     env = friction_scaled(env_id, scale)
     _, length = run_episode(policy, env, seed=0, max_steps=steps, action_spec=getattr(policy, 'action_spec', None))
     env.close()
@@ -70,6 +68,9 @@ def main(argv=None):
     p.add_argument('--scales', type=float, nargs='+', default=[0.7, 1.0, 1.2, 1.3])
     p.add_argument('--actor', help='also an actor episode per scale (an actor directory or checkpoint)')
     args = p.parse_args(argv)
+    if args.actor:
+        from policies.actor import load_actor
+        policy = load_actor(args.actor)
     head = '| friction x | standing, pyramidal (mm) | standing, elliptic (mm) |'
     if args.actor:
         head += ' episode: deepest / median in contact (mm), steps |'
@@ -79,7 +80,7 @@ def main(argv=None):
         line = '| %.2f | %.1f | %.1f |' % (s, standing_depth_mm(args.env, s, mujoco.mjtCone.mjCONE_PYRAMIDAL),
                                            standing_depth_mm(args.env, s, mujoco.mjtCone.mjCONE_ELLIPTIC))
         if args.actor:
-            line += ' %.1f / %.1f, %d |' % episode_depths_mm(args.actor, args.env, s)
+            line += ' %.1f / %.1f, %d |' % episode_depths_mm(policy, args.env, s)
         print(line)
 
 

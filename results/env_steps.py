@@ -5,6 +5,9 @@ snapshot.sh, robust_snapshots.sh).
       prints its env_steps; exits 1 (a line on stderr) when it has no readable manifest or no env_steps
   results/env_steps.py --newest-resumable CHECKPOINT [CHECKPOINT ...]
       prints the resumable one with the most env steps (the first of equals), or nothing when none is
+
+Plain json rather than policies.checkpoint.load_manifest: that module imports torch, seconds per call in the
+scripts' polling loops.
 """
 import argparse
 import json

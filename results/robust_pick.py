@@ -18,10 +18,10 @@ from policies.robustness import read_csv  # noqa: E402
 
 def score(rows, hold, pct, min_nominal):
     by_name = {r['perturbation']: r for r in rows}
-    missing = [h for h in hold if h not in by_name]
+    missing = [h for h in ['nominal'] + list(hold) if h not in by_name]
     if missing:
         raise SystemExit('no row %s in the matrix (rows: %s)' % (', '.join(missing), ', '.join(by_name)))
-    nominal = rows[0]['mean']
+    nominal = by_name['nominal']['mean']
     held = [by_name[h]['pct_of_nominal'] for h in hold]
     worst = min([h / pct for h in held] + ([nominal / min_nominal] if min_nominal > 0 else []))
     return worst, nominal, held
