@@ -35,6 +35,9 @@ def main(argv=None):
     p.add_argument('--min-nominal', type=float, default=0.0, help='nominal mean it needs (> 0)')
     p.add_argument('--top', type=int, default=10)
     args = p.parse_args(argv)
+    absent = [path for path in args.matrices if not os.path.isfile(path)]
+    if absent:
+        raise SystemExit('no such matrix: %s' % ', '.join(absent))
     ranked = sorted(((*score(read_csv(path), args.hold, args.pct, args.min_nominal),
                       os.path.splitext(os.path.basename(path))[0]) for path in args.matrices), reverse=True)
     print('| candidate | nominal | %s | worst / required | shippable |' % ' | '.join(args.hold))

@@ -198,3 +198,5 @@ def test_robust_pick_ranks_by_the_worst_requirement_and_says_which_are_shippable
     capsys.readouterr()
     with pytest.raises(SystemExit, match='no row friction x1.3'):   # a missing row is refused
         robust_pick.main([robust, '--hold', 'friction x1.3'])
+    with pytest.raises(SystemExit, match='no such matrix: .*absent.csv'):   # e.g. a glob that matched nothing
+        robust_pick.main([robust, str(tmp_path / 'absent.csv'), '--hold', 'mass x0.8'])
