@@ -15,6 +15,7 @@ import json
 import os
 import sys
 import time
+import typing
 
 import numpy as np
 import torch
@@ -72,6 +73,10 @@ class DDPGConfig(ContinuousControlOptions):
                                     '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
                             choices=FAST_PATHS)
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
+    init_from: typing.Optional[str] = option(
+        None, "checkpoint whose actor, critics and targets a new run starts from (fine-tuning, e.g. a nominal "
+              "actor under randomize): fresh optimisers and replay, step 0, its first learning_starts steps "
+              "acted by that actor with exploration noise; ignored on --resume")
 
 
 CONFIG = DDPGConfig
@@ -295,6 +300,25 @@ def restore(path, agent, buffer=None):
     return state, st
 
 
+def init_networks(path, agent, cfg):
+    """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
+    optimisers, counters and replay stay fresh. The checkpoint must hold the critics (a periodic, stopped or
+    final checkpoint, not an actor-only `best` or shipped actor) and match the run's algorithm, observation and
+    action sizes and hidden widths."""
+    tensors, manifest = ckpt.load_checkpoint(path)
+    if manifest.get('algo') not in ('ddpg', 'td3'):
+        raise ckpt.CheckpointError('init_from %s holds a %s checkpoint; ddpg / td3 start only from ddpg / td3 '
+                                   'networks' % (path, manifest.get('algo')))
+    if 'critic1.net.0.weight' not in tensors:
+        raise ckpt.CheckpointError('init_from %s holds an actor only (a best or shipped checkpoint); starting '
+                                   'needs the critics too: give a periodic, stopped-* or final checkpoint' % path)
+    if int(manifest.get('action_history') or 0) != int(cfg['action_history']):
+        raise ckpt.CheckpointError('init_from %s reads %d past commands, this run action_history=%d' % (
+            path, int(manifest.get('action_history') or 0), int(cfg['action_history'])))
+    agent.load_tensors(tensors, 'init_from %s' % path)
+    return manifest
+
+
 def load_policy(path):
     from policies.actor import load_actor
     return load_actor(path)
@@ -334,6 +358,10 @@ def train(cfg, on_step=None):
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
         env.unwrapped.np_random.bit_generator.state = ckpt.tensor_json(st['env_rng'])
         obs, _ = env.reset()
+    elif cfg.get('init_from'):
+        start = init_networks(cfg['init_from'], agent, cfg)
+        print('[detctl] networks from %s (%s, %s env steps); optimisers and replay fresh' % (
+            cfg['init_from'], start['algo'], start.get('env_steps')), file=sys.stderr)
     # a checkpoint without its replay (save_replay: false): refill learning_starts steps (current actor + noise)
     # before updating again, instead of regressing onto a handful of fresh transitions
     refill = min(cfg['learning_starts'], buffer.capacity) if cfg.get('resume') and len(buffer) == 0 else 0
@@ -365,7 +393,7 @@ def train(cfg, on_step=None):
 
     t_start = time.time()
     while step < cfg['total_steps']:
-        if step < cfg['learning_starts']:
+        if step < cfg['learning_starts'] and not cfg.get('init_from'):
             action = np_rng.uniform(low, high)
         else:
             sigma = linear_schedule(cfg['noise_start'], cfg['noise_end'], noise_dur, step)
