@@ -76,7 +76,8 @@ class DDPGConfig(ContinuousControlOptions):
     init_from: typing.Optional[str] = option(
         None, "checkpoint whose actor, critics and targets a new run starts from (fine-tuning, e.g. a nominal "
               "actor under randomize): fresh optimisers and replay, step 0, its first learning_starts steps "
-              "acted by that actor with exploration noise; ignored on --resume")
+              "acted by that actor with exploration noise; a source reading fewer past commands (action_history) "
+              "gets zero weights on the new inputs; ignored on --resume")
 
 
 CONFIG = DDPGConfig
@@ -312,11 +313,29 @@ def init_networks(path, agent, cfg):
     if 'critic1.net.0.weight' not in tensors:
         raise ckpt.CheckpointError('init_from %s holds an actor only (a best or shipped checkpoint); starting '
                                    'needs the critics too: give a periodic, stopped-* or final checkpoint' % path)
-    if int(manifest.get('action_history') or 0) != int(cfg['action_history']):
-        raise ckpt.CheckpointError('init_from %s reads %d past commands, this run action_history=%d' % (
-            path, int(manifest.get('action_history') or 0), int(cfg['action_history'])))
+    had, wants = int(manifest.get('action_history') or 0), int(cfg['action_history'])
+    if had > wants:
+        raise ckpt.CheckpointError('init_from %s reads %d past commands, this run only %d (action_history)' % (
+            path, had, wants))
+    if had < wants:
+        tensors = widen_for_history(tensors, agent.actor.action_scale.numel(), had, wants)
     agent.load_tensors(tensors, 'init_from %s' % path)
     return manifest
+
+
+def widen_for_history(tensors, act_dim, had, wants):
+    """Networks that read `had` past commands, given inputs for `wants` (policies/action_history.py lays the
+    older ones last): zero weights on the new inputs, so the widened networks compute what the source did
+    until training gives those inputs a use (the network surgery that lets a trained policy take a new input)."""
+    extra = (wants - had) * act_dim
+    out = dict(tensors)
+    for name, w in tensors.items():
+        if not name.endswith('.net.0.weight'):
+            continue
+        # the actor's input ends with its oldest command; a critic's is followed by the action it scores
+        at = w.shape[1] - (act_dim if name.startswith('critic') else 0)
+        out[name] = torch.cat([w[:, :at], w.new_zeros(w.shape[0], extra), w[:, at:]], dim=1)
+    return out
 
 
 def load_policy(path):

@@ -47,5 +47,29 @@ def test_init_from_refuses_an_actor_only_checkpoint_and_another_action_history(t
     assert 'critic1' not in load_manifest(best)['networks']
     with pytest.raises(CheckpointError, match='actor only'):
         ddpg.train(_cfg(tmp, 'b', 300, init_from=best))
-    with pytest.raises(CheckpointError, match='reads 0 past commands, this run action_history=1'):
-        ddpg.train(_cfg(tmp, 'c', 300, init_from=source, action_history=1))
+    with pytest.raises(CheckpointError, match='reads 1 past commands, this run only 0'):
+        ddpg.train(_cfg(tmp, 'c', 300, init_from=ddpg.train(_cfg(tmp, 'remembering', 300, action_history=1))))
+
+
+def test_a_source_reading_fewer_past_commands_is_widened_with_zero_weights_and_acts_the_same(tmp_path):
+    tmp = str(tmp_path)
+    source = ddpg.train(_cfg(tmp, 'source', 700))
+    started = ddpg.train(_cfg(tmp, 'started', 300, init_from=source, action_history=2))
+    ts, _ = load_checkpoint(source)
+    tn, mn = load_checkpoint(started)
+    assert mn['action_history'] == 2
+    obs_dim, act_dim = 4, 1   # InvertedPendulum
+    for net in ('actor', 'actor_target', 'critic1', 'critic1_target', 'critic2', 'critic2_target'):
+        w0, w = ts[net + '.net.0.weight'], tn[net + '.net.0.weight']
+        assert w.shape[1] == w0.shape[1] + 2 * act_dim, net
+        assert torch.equal(w[:, :obs_dim], w0[:, :obs_dim]), net
+        assert not w[:, obs_dim:obs_dim + 2].any(), net                       # the two past commands
+        if net.startswith('critic'):
+            assert torch.equal(w[:, -act_dim:], w0[:, -act_dim:]), net        # the scored action stays last
+    # the same decisions, whatever the past commands read (to rounding: a wider matmul may sum in another order)
+    old = DeterministicActor.from_checkpoint(source).network
+    new = DeterministicActor.from_checkpoint(started).network
+    x = torch.randn(64, obs_dim)
+    past = torch.rand(64, 2) * 2 - 1
+    with torch.inference_mode():
+        torch.testing.assert_close(new(torch.cat([x, past], dim=1)), old(x), rtol=0, atol=1e-6)
