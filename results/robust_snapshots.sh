@@ -15,6 +15,7 @@ while true; do
     [ -d "$ROOT/$run/stopped-$s" ] || results/snapshot.sh "$ROOT/$run" > /dev/null || continue
     for d in "$ROOT/$run"/stopped-*/; do
       d=${d%/}; s=${d##*stopped-}; name=${run//\//-}-$s
+      [[ $s =~ ^[0-9]+$ ]] || continue   # e.g. a copy an interrupted snapshot left
       [ $(( (s / 10000) % 3 )) -eq 0 ] && [ ! -f "$ROOT/matrices/$name.csv" ] || continue
       nice -n 10 .venv/bin/detctl robustness "$d" --episodes 5 --seed 1000 --out "$ROOT/matrices" --name "$name" \
         > /dev/null 2>&1 && echo "$(date -u +%H:%M) matrix $name"

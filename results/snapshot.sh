@@ -11,7 +11,7 @@ src=$run/checkpoints/latest
 [ -f "$src/manifest.json" ] && [ -f "$src/weights.safetensors" ] || { echo "no checkpoint in $src" >&2; exit 1; }
 steps=$(.venv/bin/python results/env_steps.py "$src")
 dst=$run/stopped-$steps
-tmp=$dst.tmp.$$
+tmp=$run/.stopped-$steps.tmp.$$   # not matched by stopped-* while it is being written
 rm -rf "$tmp"; mkdir -p "$tmp"
 cp "$src/manifest.json" "$src/weights.safetensors" "$tmp/"
 # a running training may replace checkpoints/latest between the two copies: the manifest's sha256 tells
