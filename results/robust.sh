@@ -36,7 +36,7 @@ case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1
                --set 'randomize={action_delay: [0, 2], friction_scale: [0.8, 1.4], mass_scale: [0.75, 1.2]}' \
                --set action_history=2 ;;
   Hopper-v5-finetuned-sticky) RUN_NAME=td3-drhist-finetuned-sticky-s0 exec results/train.sh td3 Hopper-v5 0 \
-               --config paper --set threads=1 --set total_steps=300000 \
+               --config paper --set threads=1 --set total_steps=600000 \
                --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-friction1.3-s0/stopped-330244}" \
                --set 'randomize={action_delay: [0, 2], friction_scale: [1.0, 1.5], mass_scale: [0.75, 1.2]}' \
                --set action_history=2 ;;
