@@ -13,13 +13,14 @@
 #   Hopper-v5-finetuned: the Hopper-v5 run's randomisation and action history, started (init_from) from the
 #                   friction-x1.3 run's 330k checkpoint, which hops on that ground (FROM= names another)
 #   Hopper-v5-finetuned-sticky: the same start with friction x 1.0-1.5 (the fine-tuned run forgets x 1.3)
+#   Hopper-v5-finetuned-wide: friction x 0.7-1.5, started from the sticky run's 160k checkpoint (Hopper-v5-dr)
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
-case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky or HalfCheetah-v5} in
+case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5} in
   Hopper-v5) RUN_NAME=td3-drhist-s0 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
                --set 'randomize={action_delay: [0, 2], friction_scale: [0.8, 1.4], mass_scale: [0.75, 1.2]}' \
                --set action_history=2 ;;
@@ -40,7 +41,12 @@ case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1
                --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-friction1.3-s0/stopped-330244}" \
                --set 'randomize={action_delay: [0, 2], friction_scale: [1.0, 1.5], mass_scale: [0.75, 1.2]}' \
                --set action_history=2 ;;
+  Hopper-v5-finetuned-wide) RUN_NAME=td3-drhist-finetuned-wide-s0 exec results/train.sh td3 Hopper-v5 0 \
+               --config paper --set threads=1 --set total_steps=300000 \
+               --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-drhist-finetuned-sticky-s0/stopped-160415}" \
+               --set 'randomize={action_delay: [0, 2], friction_scale: [0.7, 1.5], mass_scale: [0.75, 1.2]}' \
+               --set action_history=2 ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
-  *) echo "the first argument must be Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky or HalfCheetah-v5" >&2; exit 2 ;;
+  *) echo "the first argument must be Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5" >&2; exit 2 ;;
 esac
