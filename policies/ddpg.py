@@ -28,7 +28,7 @@ from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
 from policies.config import option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
-from policies.action_history import with_memory
+from policies.action_history import history_steps, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
 from policies.evaluate import evaluate
@@ -303,22 +303,36 @@ def restore(path, agent, buffer=None):
 
 def init_networks(path, agent, cfg):
     """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
-    optimisers, counters and replay stay fresh. The checkpoint must hold the critics (a periodic, stopped or
-    final checkpoint, not an actor-only `best` or shipped actor) and match the run's algorithm, observation and
-    action sizes and hidden widths."""
-    tensors, manifest = ckpt.load_checkpoint(path)
+    optimisers, counters and replay stay fresh. The checkpoint must be a ddpg / td3 one of the same env with
+    the same critic count (twin_critics), hold the critics (a periodic, stopped or final checkpoint, not an
+    actor-only `best` or shipped actor), read at most the run's action_history, and match its sizes and
+    hidden widths."""
+    def refuse(why):
+        raise ckpt.CheckpointError('init_from %s: %s' % (path, why))
+    try:
+        tensors, manifest = ckpt.load_checkpoint(path)
+        had = history_steps(manifest)
+    except (ckpt.CheckpointError, ValueError) as e:
+        refuse(str(e))
     if manifest.get('algo') not in ('ddpg', 'td3'):
-        raise ckpt.CheckpointError('init_from %s holds a %s checkpoint; ddpg / td3 start only from ddpg / td3 '
-                                   'networks' % (path, manifest.get('algo')))
+        refuse('a %s checkpoint; ddpg / td3 start only from ddpg / td3 networks' % manifest.get('algo'))
+    if manifest.get('env_id') != cfg['env_id']:
+        refuse('trained on %s, this run is on %s' % (manifest.get('env_id'), cfg['env_id']))
     if 'critic1.net.0.weight' not in tensors:
-        raise ckpt.CheckpointError('init_from %s holds an actor only (a best or shipped checkpoint); starting '
-                                   'needs the critics too: give a periodic, stopped-* or final checkpoint' % path)
-    had, wants = int(manifest.get('action_history') or 0), int(cfg['action_history'])
+        refuse('an actor only (a best or shipped checkpoint); starting needs the critics too: give a periodic, '
+               'stopped-* or final checkpoint')
+    if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
+        refuse('%s critics, this run twin_critics=%s' % ('two' if 'critic2.net.0.weight' in tensors else 'one',
+                                                          cfg['twin_critics']))
+    wants = int(cfg['action_history'])
+    obs_dim, act_dim = agent.actor.net[0].in_features, agent.actor.action_scale.numel()
     if had > wants:
-        raise ckpt.CheckpointError('init_from %s reads %d past commands, this run only %d (action_history)' % (
-            path, had, wants))
+        refuse('reads %d past commands, this run only %d (action_history)' % (had, wants))
+    if int(tensors['actor.net.0.weight'].shape[1]) + (wants - had) * act_dim != obs_dim:
+        refuse('its actor reads %d inputs (%d past commands), this run %d (%d past commands)' % (
+            tensors['actor.net.0.weight'].shape[1], had, obs_dim, wants))
     if had < wants:
-        tensors = widen_for_history(tensors, agent.actor.action_scale.numel(), had, wants)
+        tensors = widen_for_history(tensors, act_dim, had, wants)
     agent.load_tensors(tensors, 'init_from %s' % path)
     return manifest
 

@@ -126,6 +126,9 @@ class OnlineLearner:
             raise ConfigError("action_history: %r: transitions from topics carry the observation alone, not the "
                               "actor's last actions; train such an actor offline (detctl train)"
                               % cfg['action_history'])
+        if cfg.get('init_from'):
+            raise ConfigError('init_from: %r: a learner fed from topics starts from a checkpoint with --resume (its '
+                              'own run); init_from is for detctl train on an env' % cfg['init_from'])
         set_training_threads(cfg['threads'])
         self.cfg = cfg
         seed = int(cfg['seed'])

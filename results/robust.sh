@@ -4,7 +4,7 @@
 # actor must hold (docs/robustness.md), a little beyond.
 #   Hopper-v5:      TD3, the paper settings; action delay 0-2 steps, friction x 0.8-1.4, mass x 0.75-1.2
 #                   (held: 2-step delay, friction x 1.3, mass x 0.8), and the actor reads its last two
-#                   commands (action_history 2); its 720k checkpoint is results/actors/Hopper-v5-dr
+#                   commands (action_history 2)
 #   Hopper-v5-memoryless: the same without the action history (the comparison run)
 #   Hopper-v5-sticky: the same with friction x 0.9-1.5 and mass x 0.75-1.1: the shipped actor falls from
 #                   friction x 1.2 on, where most of these training episodes are

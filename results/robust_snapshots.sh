@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # Candidate robust actors from running domain-randomised runs: each new periodic checkpoint (checkpoints/latest,
 # every 10k steps in results/train.sh) is kept as <run>/stopped-<env steps> (results/snapshot.sh), and every
-# third 10k-step bucket's gets its robustness matrix at seeds 1000..1004 in $ROOT/matrices/ -- seeds apart
-# from the 0..4 the shipped matrix reports, so that choosing among the candidates (results/robust_pick.py)
-# does not fit the reported episodes. Runs until killed.
+# EVERY-th 10k-step bucket's (default 3; EVERY=1: all) gets its robustness matrix at seeds 1000..1004 in
+# $ROOT/matrices/ -- seeds apart from the 0..4 the shipped matrix reports, so that choosing among the
+# candidates (results/robust_pick.py) does not fit the reported episodes. Runs until killed.
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust_snapshots.sh Hopper-v5/td3-drhist-s0 ... &
 set -u
 cd "$(dirname "$0")/.."
 ROOT=${RUNS_ROOT:-runs/results}
+EVERY=${EVERY:-3}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 while true; do
   for run in "$@"; do
@@ -16,7 +17,7 @@ while true; do
     for d in "$ROOT/$run"/stopped-*/; do
       d=${d%/}; s=${d##*stopped-}; name=${run//\//-}-$s
       [[ $s =~ ^[0-9]+$ ]] || continue   # e.g. a copy an interrupted snapshot left
-      [ $(( (s / 10000) % 3 )) -eq 0 ] && [ ! -f "$ROOT/matrices/$name.csv" ] || continue
+      [ $(( (s / 10000) % EVERY )) -eq 0 ] && [ ! -f "$ROOT/matrices/$name.csv" ] || continue
       nice -n 10 .venv/bin/detctl robustness "$d" --episodes 5 --seed 1000 --out "$ROOT/matrices" --name "$name" \
         > /dev/null 2>&1 && echo "$(date -u +%H:%M) matrix $name"
     done

@@ -40,13 +40,22 @@ def test_a_run_started_from_a_checkpoint_acts_with_its_networks_and_nothing_else
     assert np.std(act[:n] - agent_actions) < 0.15 * half_range, np.std(act[:n] - agent_actions)
 
 
-def test_init_from_refuses_an_actor_only_checkpoint_and_another_action_history(tmp_path):
+def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
+    """An actor-only checkpoint, another critic count, another env, a missing path, more past commands."""
     tmp = str(tmp_path)
     source = ddpg.train(_cfg(tmp, 'source', 400))
     best = os.path.join(tmp, 'source', 'best')
     assert 'critic1' not in load_manifest(best)['networks']
     with pytest.raises(CheckpointError, match='actor only'):
         ddpg.train(_cfg(tmp, 'b', 300, init_from=best))
+    with pytest.raises(CheckpointError, match='two critics, this run twin_critics=False'):
+        ddpg.train(_cfg(tmp, 'd', 300, init_from=source, twin_critics=False))
+    other_env = load_config('td3', 'InvertedDoublePendulum-v5', sets=['hidden=[32,32]', 'tensorboard=false'])
+    other_env.update(total_steps=300, run_dir=os.path.join(tmp, 'e'), progress=False, init_from=source)
+    with pytest.raises(CheckpointError, match='trained on InvertedPendulum-v5, this run is on InvertedDoublePendulum'):
+        ddpg.train(other_env)
+    with pytest.raises(CheckpointError, match='init_from .*absent.* does not exist'):
+        ddpg.train(_cfg(tmp, 'f', 300, init_from=os.path.join(tmp, 'absent')))
     with pytest.raises(CheckpointError, match='reads 1 past commands, this run only 0'):
         ddpg.train(_cfg(tmp, 'c', 300, init_from=ddpg.train(_cfg(tmp, 'remembering', 300, action_history=1))))
 
@@ -73,3 +82,10 @@ def test_a_source_reading_fewer_past_commands_is_widened_with_zero_weights_and_a
     past = torch.rand(64, 2) * 2 - 1
     with torch.inference_mode():
         torch.testing.assert_close(new(torch.cat([x, past], dim=1)), old(x), rtol=0, atol=1e-6)
+
+
+def test_a_learner_fed_from_topics_refuses_init_from():
+    from policies.config import ConfigError
+    from policies.online import OnlineLearner
+    with pytest.raises(ConfigError, match='init_from is for detctl train on an env'):
+        OnlineLearner({'init_from': '/some/checkpoint', 'threads': 1})
