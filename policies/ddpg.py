@@ -322,8 +322,8 @@ def init_networks(path, agent, cfg):
         refuse('an actor only (a best or shipped checkpoint); starting needs the critics too: give a periodic, '
                'stopped-* or final checkpoint')
     if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
-        refuse('%s critics, this run twin_critics=%s' % ('two' if 'critic2.net.0.weight' in tensors else 'one',
-                                                          cfg['twin_critics']))
+        refuse('%s, this run twin_critics=%s' % ('two critics' if 'critic2.net.0.weight' in tensors else 'one critic',
+                                                  cfg['twin_critics']))
     wants = int(cfg['action_history'])
     obs_dim, act_dim = agent.actor.net[0].in_features, agent.actor.action_scale.numel()
     if had > wants:
