@@ -424,9 +424,11 @@ def train(cfg, on_step=None):
             save_best(best_path, agent, cfg, spec, step, episode, result)
         return result
 
+    # uniform random actions fill the first replay, unless the networks came trained (init_from)
+    random_until = 0 if cfg.get('init_from') else cfg['learning_starts']
     t_start = time.time()
     while step < cfg['total_steps']:
-        if step < cfg['learning_starts'] and not cfg.get('init_from'):
+        if step < random_until:
             action = np_rng.uniform(low, high)
         else:
             sigma = linear_schedule(cfg['noise_start'], cfg['noise_end'], noise_dur, step)
