@@ -20,7 +20,15 @@
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
-case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5} in
+CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
+Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5"
+ROOT=${RUNS_ROOT:-runs/results}
+finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range
+  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
+    --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
+    --set "randomize={action_delay: [0, 2], friction_scale: $4, mass_scale: [0.75, 1.2]}" --set action_history=2
+}
+case ${1:?the first argument must be one of $CASES} in
   Hopper-v5) RUN_NAME=td3-drhist-s0 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
                --set 'randomize={action_delay: [0, 2], friction_scale: [0.8, 1.4], mass_scale: [0.75, 1.2]}' \
                --set action_history=2 ;;
@@ -31,22 +39,10 @@ case ${1:?Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1
                --set action_history=2 ;;
   Hopper-v5-friction1.3) RUN_NAME=td3-friction1.3-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
                --set threads=1 --set total_steps=1000000 --set 'randomize={friction_scale: [1.3, 1.3]}' ;;
-  Hopper-v5-finetuned) RUN_NAME=td3-drhist-finetuned-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
-               --set threads=1 --set total_steps=300000 \
-               --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-friction1.3-s0/stopped-330244}" \
-               --set 'randomize={action_delay: [0, 2], friction_scale: [0.8, 1.4], mass_scale: [0.75, 1.2]}' \
-               --set action_history=2 ;;
-  Hopper-v5-finetuned-sticky) RUN_NAME=td3-drhist-finetuned-sticky-s0 exec results/train.sh td3 Hopper-v5 0 \
-               --config paper --set threads=1 --set total_steps=600000 \
-               --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-friction1.3-s0/stopped-330244}" \
-               --set 'randomize={action_delay: [0, 2], friction_scale: [1.0, 1.5], mass_scale: [0.75, 1.2]}' \
-               --set action_history=2 ;;
-  Hopper-v5-finetuned-wide) RUN_NAME=td3-drhist-finetuned-wide-s0 exec results/train.sh td3 Hopper-v5 0 \
-               --config paper --set threads=1 --set total_steps=300000 \
-               --set "init_from=${FROM:-${RUNS_ROOT:-runs/results}/Hopper-v5/td3-drhist-finetuned-sticky-s0/stopped-160415}" \
-               --set 'randomize={action_delay: [0, 2], friction_scale: [0.7, 1.5], mass_scale: [0.75, 1.2]}' \
-               --set action_history=2 ;;
+  Hopper-v5-finetuned) finetune td3-drhist-finetuned-s0 td3-friction1.3-s0/stopped-330244 300000 '[0.8, 1.4]' ;;
+  Hopper-v5-finetuned-sticky) finetune td3-drhist-finetuned-sticky-s0 td3-friction1.3-s0/stopped-330244 600000 '[1.0, 1.5]' ;;
+  Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
-  *) echo "the first argument must be Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned, Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5" >&2; exit 2 ;;
+  *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
