@@ -426,7 +426,7 @@ def train(cfg, on_step=None):
 
     # uniform random actions fill the first replay, unless the networks came trained (init_from)
     random_until = 0 if cfg.get('init_from') else cfg['learning_starts']
-    t_start = time.time()
+    t_start, step0 = time.time(), step   # a resumed run reports the steps of this process
     while step < cfg['total_steps']:
         if step < random_until:
             action = np_rng.uniform(low, high)
@@ -476,6 +476,6 @@ def train(cfg, on_step=None):
     wall = time.time() - t_start
     logger.close()
     print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (
-        cfg['algo'], cfg['env_id'], step, wall, step / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
+        cfg['algo'], cfg['env_id'], step - step0, wall, (step - step0) / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
         final_eval['episodes'], final))
     return final

@@ -407,7 +407,7 @@ def train(cfg, on_step=None):
     scale, bias = (high - low) / 2, (high + low) / 2
     learning = step >= hp.learning_starts   # training starts at the first episode end after learning_starts
     ep_ret, ep_len = 0.0, 0
-    t_start = time.time()
+    t_start, step0 = time.time(), step   # a resumed run reports the steps of this process
     while step < hp.total_steps:
         norm_act = agent.explore(obs, np_rng) if learning else np_rng.uniform(-1.0, 1.0, act_dim)
         next_obs, rew, terminated, truncated, _ = env.step(norm_act * scale + bias)
@@ -452,6 +452,6 @@ def train(cfg, on_step=None):
     wall = time.time() - t_start
     logger.close()
     print('[detctl] td7 %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (
-        hp.env_id, step, wall, step / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
+        hp.env_id, step - step0, wall, (step - step0) / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
         final_eval['episodes'], final))
     return final

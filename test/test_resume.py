@@ -18,7 +18,7 @@ def _cfg(tmp, name, total, resume=None):
     return cfg
 
 
-def test_resume_continues_as_if_never_stopped(tmp_path):
+def test_resume_continues_as_if_never_stopped(tmp_path, capsys):
     tmp = str(tmp_path)
     final_a = ddpg.train(_cfg(tmp, 'a', 1500))
     latest = os.path.join(tmp, 'a', 'checkpoints', 'latest')
@@ -28,7 +28,10 @@ def test_resume_continues_as_if_never_stopped(tmp_path):
     snap = os.path.join(tmp, 'snap')
     shutil.copytree(latest, snap)
 
+    capsys.readouterr()
     final_b = ddpg.train(_cfg(tmp, 'b', 1500, resume=snap))
+    # the closing line counts the steps this process ran, not the run's total over this process's seconds
+    assert ' %d steps in ' % (1500 - m['env_steps']) in capsys.readouterr().out
     ta, ma = load_checkpoint(final_a)
     tb, mb = load_checkpoint(final_b)
     assert ma['updates'] == mb['updates'] and ma['env_steps'] == mb['env_steps'] == 1500

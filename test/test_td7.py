@@ -175,12 +175,16 @@ def _tiny_cfg(run_dir, **over):
 
 
 @pytest.mark.parametrize('checkpoints', [True, False])
-def test_resume_continues_as_if_never_stopped(tmp_path, checkpoints):
+def test_resume_continues_as_if_never_stopped(tmp_path, checkpoints, capsys):
     """Encoders, sum-tree, clipping range, checkpoint policy and its counters all come back."""
     full = td7.train(_tiny_cfg(str(tmp_path / 'full'), policy_checkpoints=checkpoints))
     paused = td7.train(_tiny_cfg(str(tmp_path / 'split'), policy_checkpoints=checkpoints, pause_at=650))
     assert os.path.basename(paused) == 'latest'
+    done = json.load(open(os.path.join(paused, 'manifest.json')))['env_steps']   # before the resume rewrites it
+    capsys.readouterr()
     resumed = td7.train(_tiny_cfg(str(tmp_path / 'split'), policy_checkpoints=checkpoints, resume=paused))
+    total = json.load(open(os.path.join(resumed, 'manifest.json')))['env_steps']
+    assert ' %d steps in ' % (total - done) in capsys.readouterr().out   # this process's steps
     a, b = load_actor(full), load_actor(resumed)
     obs = np.linspace(-0.5, 0.5, 4)
     assert np.array_equal(a.act(obs), b.act(obs))
