@@ -315,16 +315,28 @@ def tensor_json(t):
 
 
 def rng_state_tensors(np_rng, env=None):
-    """torch, numpy and (where an env is given) the env's RNG states, as tensors for train_state.safetensors."""
+    """torch, numpy and (where an env is given) the env's RNG states, as tensors for train_state.safetensors,
+    with the running observation std a domain-randomised env scales its observation noise by."""
     out = {'torch_rng': torch.get_rng_state(), 'numpy_rng': json_tensor(np_rng.bit_generator.state)}
     if env is not None:  # None: online learning (trainer_node), the env lives in the sim bridge
         out['env_rng'] = json_tensor(env.unwrapped.np_random.bit_generator.state)
+        randomization = _randomization(env)
+        if randomization is not None:
+            out['obs_running_std'] = torch.from_numpy(randomization.running.state_array())
     return out
 
 
+def _randomization(env):
+    from policies.randomization import find_randomization   # imported here: only training envs need it
+    return find_randomization(env)
+
+
 def restore_rng_states(tensors, np_rng, env=None):
-    """Inverse of rng_state_tensors."""
+    """Inverse of rng_state_tensors (a checkpoint written before the running std was kept restarts it)."""
     torch.set_rng_state(tensors['torch_rng'])
     np_rng.bit_generator.state = tensor_json(tensors['numpy_rng'])
     if env is not None:
+        randomization = _randomization(env)
+        if randomization is not None and 'obs_running_std' in tensors:
+            randomization.running.load_state_array(tensors['obs_running_std'].numpy())
         env.unwrapped.np_random.bit_generator.state = tensor_json(tensors['env_rng'])

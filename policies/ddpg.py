@@ -386,10 +386,9 @@ def train(cfg, on_step=None):
 
     if cfg.get('resume'):
         state, st = restore(cfg['resume'], agent, buffer)
-        np_rng.bit_generator.state = ckpt.tensor_json(st['numpy_rng'])
         step, episode, wall0 = state['step'], state['episode'], state.get('wall_s') or 0.0
         # Checkpoints are taken right before a reset: restoring the env RNG makes the next reset identical.
-        env.unwrapped.np_random.bit_generator.state = ckpt.tensor_json(st['env_rng'])
+        ckpt.restore_rng_states(st, np_rng, env)
         obs, _ = env.reset()
     elif cfg.get('init_from'):
         start = init_networks(cfg['init_from'], agent, cfg)

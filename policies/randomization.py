@@ -78,6 +78,17 @@ class RunningStd:
     def std(self):
         return np.sqrt(self.m2 / self.count) if self.count >= 2 else np.zeros_like(self.mean)
 
+    def state_array(self):
+        """[count, mean..., m2...] as one float64 array (checkpoints keep it, so a resume is exact)."""
+        return np.concatenate([[float(self.count)], self.mean, self.m2])
+
+    def load_state_array(self, a):
+        a = np.asarray(a, dtype=np.float64)
+        if a.shape != (1 + 2 * self.mean.size,):
+            raise ValueError('running observation std: %d values for a %d-element observation'
+                             % (a.size, self.mean.size))
+        self.count, self.mean, self.m2 = int(a[0]), a[1:1 + self.mean.size].copy(), a[1 + self.mean.size:].copy()
+
 
 class DomainRandomization(gym.Wrapper):
     def __init__(self, env, mass_scale=None, friction_scale=None, obs_noise=None, action_delay=None, obs_std=None):

@@ -10,10 +10,10 @@ from policies.checkpoint import load_checkpoint, load_manifest
 from policies.config import load_config
 
 
-def _cfg(tmp, name, total, resume=None):
+def _cfg(tmp, name, total, resume=None, sets=()):
     cfg = load_config('td3', 'InvertedPendulum-v5', sets=[
         'hidden=[32,32]', 'learning_starts=300', 'batch_size=32', 'eval_every=100000', 'eval_episodes=2',
-        'checkpoint_every=600', 'tensorboard=false', 'log_every=100'])
+        'checkpoint_every=600', 'tensorboard=false', 'log_every=100', *sets])
     cfg.update(total_steps=total, run_dir=os.path.join(tmp, name), resume=resume, progress=False, command='test')
     return cfg
 
@@ -44,6 +44,17 @@ def test_resume_continues_as_if_never_stopped(tmp_path, capsys):
     wall0 = json.load(open(os.path.join(snap, 'train_state.json')))['wall_s']
     rows = read_csv(os.path.join(tmp, 'b', 'episodes.csv'))
     assert wall0 > 0 and float(rows[0]['wall_s']) >= wall0, (wall0, rows[0])
+
+
+def test_resume_with_randomised_observation_noise_is_exact(tmp_path):
+    """The running std that the training env's observation noise is scaled by comes back with the checkpoint."""
+    tmp, noise = str(tmp_path), ['randomize={obs_noise: [0.05, 0.2]}']
+    final_a = ddpg.train(_cfg(tmp, 'a', 1500, sets=noise))
+    snap = os.path.join(tmp, 'snap')
+    shutil.copytree(os.path.join(tmp, 'a', 'checkpoints', 'latest'), snap)
+    final_b = ddpg.train(_cfg(tmp, 'b', 1500, resume=snap, sets=noise))
+    ta, tb = load_checkpoint(final_a)[0], load_checkpoint(final_b)[0]
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
 
 
 def test_resumed_run_drops_the_interrupted_rows_past_its_checkpoint(tmp_path):
