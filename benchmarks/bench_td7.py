@@ -8,7 +8,8 @@ both sides: the reference then trains every step, and the number of updates per 
 torch thread count and the same number of env steps. Each run is its own subprocess.
 
 Ours runs twice: `ours` with the fast update path (policies/td7_fast.py; fp32 here, bf16 on AMX hosts, as
-fast_path=auto picks) and `ours-plain` with the plain torch update (fast_path=off).
+fast_path=auto picks; at 2 threads its two-thread schedule, each op single-threaded) and `ours-plain` with the
+plain torch update (fast_path=off; at 2 threads torch's intra-op threads, as the reference).
 
 Reported per run: steady env steps/s (wall) and per CPU-second, update-only rate on a full buffer, and the
 update-only rate as a % of the fp32 matmul ceiling measured in the same invocation at the update's shapes

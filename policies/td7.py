@@ -171,7 +171,7 @@ class TD7:
         self.fast = None
         if self.fast_path != 'off':   # the same update, hand-fused; the parameters stay where they are
             from policies.td7_fast import TD7FastUpdate
-            self.fast = TD7FastUpdate(self, self.fast_path)
+            self.fast = TD7FastUpdate(self, self.fast_path, two_threads=hp.threads == 2)
 
     def served_policy(self):
         return self.checkpoint_policy if self.hp.policy_checkpoints else self.current_policy

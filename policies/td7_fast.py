@@ -13,10 +13,14 @@ path's quantities (same targets, losses, priorities, clipping range, RNG draws a
   the critics read is written by the encoders straight into the two halves of one buffer. The fixed g's
   first-layer product with zs is computed once and shared by the critic target and the actor step;
 - each twin critic as its own 2-D matmul (a batch-2 bmm measured ~20 % slower than two mm's on this kind of
-  CPU), both twins' elementwise work as one op on a (2, batch, hidden) buffer;
+  CPU), each twin's activations in its own row of a (2, batch, hidden) buffer;
 - only the gradients the update needs: no critic weight gradients in the actor step, no input gradients
   into data, into the fixed embeddings zs, or into the first layers;
 - one fused Adam kernel per optimiser (fast_update.FusedAdam), one foreach copy per target refresh;
+- `threads: 2`: two threads, each op single-threaded, instead of splitting every op in two: the encoder step
+  runs beside the critic target (it reads only the learning encoder; the targets read the fixed ones), and
+  twin beside twin in the critic and actor steps (the sums over the twins stay on one thread, in twin
+  order), so the bytes are the one-thread path's; small ops split over two threads gain little;
 - `precision='bf16'` (CPUs with AMX): the hidden->hidden products (f's and g's middle layers, the actor's and
   critics' middle layers) multiply in bf16 from bf16 copies of the fp32 masters, re-derived after anything
   changed the masters; the layers reading observations or actions, and those producing zs, zsa, actions and
@@ -25,6 +29,9 @@ path's quantities (same targets, losses, priorities, clipping range, RNG draws a
 The networks' parameters stay where policies.sale put them (no re-pointing): checkpoints, the served policy
 and the explorer's numpy views see the same tensors as on the plain path.
 """
+import queue
+import threading
+
 import torch
 
 from policies.fast_update import BF16, F32, FusedAdam
@@ -40,11 +47,15 @@ class Workspace:
 
     def __init__(self):
         self.bufs = {}
+        self.lock = threading.Lock()
 
     def __call__(self, name, *shape):
         t = self.bufs.get(name)
         if t is None or t.shape != shape:
-            t = self.bufs[name] = torch.empty(shape)
+            with self.lock:   # both twins' threads may ask for their shared (2, ...) buffer first at once
+                t = self.bufs.get(name)
+                if t is None or t.shape != shape:
+                    t = self.bufs[name] = torch.empty(shape)
         return t
 
 
@@ -295,60 +306,89 @@ class CriticPass:
             self.l2.append(Dense(W[2][k], b[2][k], grad(gW[2], k), grad(gb[2], k), lo(2, W[2][k])))
             self.l3.append(Dense(W[3][k], b[3][k], grad(gW[3], k), grad(gb[3], k)))
 
-    def forward(self, tag, x, emb):
-        """x = [s, a] (rows, obs+act), emb = [zsa, zs] or None -> (Q (2, rows, 1), what backward needs)."""
+    def forward_twin(self, tag, k, x, emb):
+        """Twin k's Q into row k of the (2, rows, 1) buffer `tag`q.out, from x = [s, a] (rows, obs+act) and
+        emb = [zsa, zs] or None; -> what backward_twin needs. The twins share no buffer row, so the two can run
+        on two threads at once."""
         ws, rows, H = self.ws, x.shape[0], self.hidden
-        p0, h0 = ws(tag + 'q.p0', 2, rows, H), ws(tag + 'q.h0', 2, rows, H)
-        e1, e2, tmp = ws(tag + 'q.e1', 2, rows, H), ws(tag + 'q.e2', 2, rows, H), ws(tag + 'q.tmp', 2, rows, H)
-        q = ws(tag + 'q.out', 2, rows, 1)
-        for k in range(2):
-            self.l0[k].forward(x, p0[k])
-        m, active = avg_l1_norm_forward(p0, h0, tmp)
-        for k in range(2):
-            self.l1[k].forward(h0[k], e1[k])
-            if emb is not None:
-                self.l1_emb[k].accumulate(emb, e1[k])
+        p0, h0, e1, e2, tmp = (ws(tag + 'q.' + n, 2, rows, H)[k] for n in ('p0', 'h0', 'e1', 'e2', 'tmp'))
+        m, active = avg_l1_norm_forward(self.l0[k].forward(x, p0), h0, tmp)
+        self.l1[k].forward(h0, e1)
+        if emb is not None:
+            self.l1_emb[k].accumulate(emb, e1)
         elu_(e1, tmp)
-        for k in range(2):
-            self.l2[k].forward(e1[k], e2[k])
-        elu_(e2, tmp)
-        for k in range(2):
-            self.l3[k].forward(e2[k], q[k])
-        return q, (x, emb, h0, m, active, e1, e2)
+        elu_(self.l2[k].forward(e1, e2), tmp)
+        self.l3[k].forward(e2, ws(tag + 'q.out', 2, rows, 1)[k])
+        return x, emb, h0, m, active, e1, e2
 
-    def backward(self, tag, acts, g_q, weights=True, wrt=False):
-        """From d loss / d Q (2, rows, 1): weight gradients if `weights`; if `wrt`, returns
-        (d loss / d action (rows, act), d loss / d zsa (rows, zs_dim) or None), summed over the twins."""
+    def backward_twin(self, tag, k, acts, g_q, weights=True):
+        """From d loss / d Q_k (rows, 1): twin k's weight gradients if `weights`; leaves d loss / d (layer 1's
+        output) in row k of `tag`q.g1 and d loss / d (layer 0's output) in row k of `tag`q.g0 for input_grads."""
         x, emb, h0, m, active, e1, e2 = acts
         ws, rows, H = self.ws, x.shape[0], self.hidden
-        g2, g1, tmp = ws(tag + 'q.g2', 2, rows, H), ws(tag + 'q.g1', 2, rows, H), ws(tag + 'q.tmp', 2, rows, H)
+        g2, g1, g0, tmp = (ws(tag + 'q.' + n, 2, rows, H)[k] for n in ('g2', 'g1', 'g0', 'tmp'))
+        if weights:
+            self.l3[k].grad_weight(e2, g_q)
+        elu_backward_(self.l3[k].grad_input(g_q, g2), e2)
+        if weights:
+            self.l2[k].grad_weight(e1, g2)
+        elu_backward_(self.l2[k].grad_input(g2, g1), e1)
+        if weights:
+            self.l1[k].grad_weight(h0, g1)
+            if emb is not None:
+                self.l1_emb[k].grad_weight(emb, g1)
+        self.l1[k].grad_input(g1, g2)       # g2 reused: d loss / d h0
+        avg_l1_norm_backward(g2, h0, m, active, g0, tmp)
+        if weights:
+            self.l0[k].grad_weight(x, g0)
+
+    def input_grads(self, tag, rows, act_dim, zsa):
+        """(d loss / d action (rows, act_dim), d loss / d zsa (rows, zs_dim) if `zsa` else None), summed over
+        the twins in twin order, after backward_twin of both."""
+        ws, H = self.ws, self.hidden
+        g1, g0 = ws(tag + 'q.g1', 2, rows, H), ws(tag + 'q.g0', 2, rows, H)
+        g_zsa = ws(tag + 'q.gzsa', rows, self.emb_dim // 2) if zsa else None
+        g_act = ws(tag + 'q.gact', rows, act_dim)
         for k in range(2):
-            if weights:
-                self.l3[k].grad_weight(e2[k], g_q[k])
-            self.l3[k].grad_input(g_q[k], g2[k])
-        elu_backward_(g2, e2)
-        for k in range(2):
-            if weights:
-                self.l2[k].grad_weight(e1[k], g2[k])
-            self.l2[k].grad_input(g2[k], g1[k])
-        elu_backward_(g1, e1)
-        g_zsa = ws(tag + 'q.gzsa', rows, self.emb_dim // 2) if wrt and emb is not None else None
-        for k in range(2):
-            if weights:
-                self.l1[k].grad_weight(h0[k], g1[k])
-                if emb is not None:
-                    self.l1_emb[k].grad_weight(emb, g1[k])
             if g_zsa is not None:
                 self.l1_zsa[k].grad_input(g1[k], g_zsa, accumulate=k > 0)
-            self.l1[k].grad_input(g1[k], g2[k])       # g2 reused: d loss / d h0
-        g0 = avg_l1_norm_backward(g2, h0, m, active, g1, tmp)
-        g_act = ws(tag + 'q.gact', rows, x.shape[1] - self.obs_dim) if wrt else None
-        for k in range(2):
-            if weights:
-                self.l0[k].grad_weight(x, g0[k])
-            if wrt:
-                self.l0_act[k].grad_input(g0[k], g_act, accumulate=k > 0)
+            self.l0_act[k].grad_input(g0[k], g_act, accumulate=k > 0)
         return g_act, g_zsa
+
+    def forward(self, tag, x, emb):
+        """Both twins: (Q (2, rows, 1), [what backward_twin needs, per twin])."""
+        acts = [self.forward_twin(tag, k, x, emb) for k in range(2)]
+        return self.ws(tag + 'q.out', 2, x.shape[0], 1), acts
+
+
+class HelperThread:
+    """A second thread for the half of an update that does not depend on the other half: `start(fn)`, then
+    `wait()` for its result (an exception there is raised here). Its ops run single-threaded, in no-grad mode
+    and flushing denormals, like the calling thread's during an update; the two never write the same buffer."""
+
+    def __init__(self):
+        self.jobs, self.results = queue.SimpleQueue(), queue.SimpleQueue()
+        threading.Thread(target=self._serve, name='td7-update-half', daemon=True).start()
+
+    def _serve(self):
+        torch.set_num_threads(1)         # OpenMP's thread count is per thread: a new one starts at the default
+        torch.set_flush_denormal(True)   # per thread too; this one only ever runs update halves
+        with torch.no_grad():
+            while True:
+                fn = self.jobs.get()
+                try:
+                    self.results.put((None, fn()))
+                except BaseException as e:   # handed to the waiting thread
+                    self.results.put((e, None))
+
+    def start(self, fn):
+        self.jobs.put(fn)
+
+    def wait(self):
+        error, out = self.results.get()
+        if error is not None:
+            raise error
+        return out
 
 
 def _attach_grads(module):
@@ -360,11 +400,17 @@ def _attach_grads(module):
 class TD7FastUpdate:
     """`train_step(buffer)` == policies.td7.TD7.train_step for the agent it was built on."""
 
-    def __init__(self, agent, precision='fp32'):
+    def __init__(self, agent, precision='fp32', two_threads=False):
         if precision not in ('fp32', 'bf16'):
             raise ValueError('fast_path precision must be bf16 or fp32, got %r' % precision)
         self.agent = agent
         self.precision = precision
+        # two_threads: the encoder step beside the critic target, and twin beside twin, each op single-threaded:
+        # the same bytes as one thread (nothing is split inside an op, no sum changes order)
+        self.helper = None
+        if two_threads:
+            torch.set_num_threads(1)
+            self.helper = HelperThread()
         self.ws = ws = Workspace()
         self.low = low = Bf16Copies() if precision == 'bf16' else None
         self.actor_params = _attach_grads(agent.actor)
@@ -392,6 +438,34 @@ class TD7FastUpdate:
                                     list(agent.fixed_encoder.parameters())),
                                    (list(agent.fixed_encoder.parameters()), self.encoder_params)]
 
+    def _both_twins(self, half):
+        """half(0) and half(1): on the helper thread and this one at once where there is one."""
+        if self.helper is None:
+            half(0)
+            half(1)
+        else:
+            self.helper.start(lambda: half(1))
+            half(0)
+            self.helper.wait()
+
+    def _encoder_step(self, obs, act, next_obs):
+        """SALE: g(f(s), a) regresses onto f(s') of the learning encoder; f runs once over [s; s']. Reads and
+        writes only the learning encoder and its buffers, so it can run beside the critic target."""
+        enc, ws, Z, B = self.encoder, self.ws, self.zs_dim, obs.shape[0]
+        x2 = ws('enc.x', 2 * B, obs.shape[1])
+        x2[:B].copy_(obs)
+        x2[B:].copy_(next_obs)
+        zs2 = ws('enc.zs', 2 * B, Z)
+        f_acts = enc.f_forward('enc.', x2, zs2)
+        zs_e, next_zs = zs2[:B], zs2[B:]
+        zsa = ws('enc.zsa', B, Z)
+        g_acts = enc.g_forward('enc.', enc.g_first(zs_e, ws('enc.first', B, enc.hidden)), act, zsa)
+        diff = torch.sub(zsa, next_zs, out=ws('enc.diff', B, Z))
+        self.agent.last['encoder_loss'] = diff.square().mean()
+        g_zs = enc.g_backward('enc.', g_acts, zs_e, act, diff.mul_(2.0 / diff.numel()), True, 'zs')
+        enc.f_backward('enc.', f_acts, g_zs, B)
+        self.encoder_adam.step()
+
     @torch.no_grad()
     def train_step(self, buffer):
         agent, hp, ws, low = self.agent, self.agent.hp, self.ws, self.low
@@ -401,26 +475,17 @@ class TD7FastUpdate:
         obs, act, rew, next_obs, done = (batch[k] for k in LAPReplay.FIELDS)
         agent.updates += 1
         B, obs_dim, act_dim = obs.shape[0], obs.shape[1], act.shape[1]
+        helper = self.helper if self.sale else None
+        if self.sale:
+            if helper is not None:
+                helper.start(lambda: self._encoder_step(obs, act, next_obs))
+            else:
+                self._encoder_step(obs, act, next_obs)
 
-        # SALE: g(f(s), a) regresses onto f(s') of the learning encoder; f runs once over [s; s'].
+        # the embeddings actor and critics read: [zsa, zs] pairs in one buffer each, from the fixed encoders
         emb = emb_next = zs = None
         if self.sale:
-            enc, Z = self.encoder, self.zs_dim
-            x2 = ws('enc.x', 2 * B, obs_dim)
-            x2[:B].copy_(obs)
-            x2[B:].copy_(next_obs)
-            zs2 = ws('enc.zs', 2 * B, Z)
-            f_acts = enc.f_forward('enc.', x2, zs2)
-            zs_e, next_zs = zs2[:B], zs2[B:]
-            zsa = ws('enc.zsa', B, Z)
-            g_acts = enc.g_forward('enc.', enc.g_first(zs_e, ws('enc.first', B, enc.hidden)), act, zsa)
-            diff = torch.sub(zsa, next_zs, out=ws('enc.diff', B, Z))
-            agent.last['encoder_loss'] = diff.square().mean()
-            g_zs = enc.g_backward('enc.', g_acts, zs_e, act, diff.mul_(2.0 / diff.numel()), True, 'zs')
-            enc.f_backward('enc.', f_acts, g_zs, B)
-            self.encoder_adam.step()
-
-            # the embeddings actor and critics read: [zsa, zs] pairs in one buffer each
+            Z = self.zs_dim
             emb, emb_next = ws('emb', B, 2 * Z), ws('emb.next', B, 2 * Z)
             self.fixed_target.f_forward('ft.', next_obs, emb_next[:, Z:])
             self.fixed.f_forward('fx.', obs, emb[:, Z:])
@@ -449,22 +514,28 @@ class TD7FastUpdate:
             fx = self.fixed
             fixed_first = fx.g_first(zs, ws('fx.first', B, fx.hidden))   # shared with the actor step
             fx.g_forward('fx.', fixed_first, act, emb[:, :Z])
+        if helper is not None:
+            helper.wait()   # the encoder step
 
         # Critic: LAP Huber (or squared) loss; d loss / d Q = clamp(Q - y, +-min_priority) / B (or (Q - y) / B).
         x = ws('x', B, obs_dim + act_dim)
         x[:, :obs_dim].copy_(obs)
         x[:, obs_dim:].copy_(act)
-        q, c_acts = self.critic.forward('c.', x, emb)
-        td = torch.sub(q[:, :, 0], y, out=ws('td', 2, B))
-        td_abs = td.abs()
+        td, td_abs = ws('td', 2, B), ws('td.abs', 2, B)
+
+        def critic_twin(k):
+            acts = self.critic.forward_twin('c.', k, x, emb)
+            torch.sub(ws('c.q.out', 2, B, 1)[k, :, 0], y, out=td[k])
+            torch.abs(td[k], out=td_abs[k])
+            g_q = (td[k].clamp_(-hp.lap_min_priority, hp.lap_min_priority) if hp.lap else td[k]).mul_(1.0 / B)
+            self.critic.backward_twin('c.', k, acts, g_q.unsqueeze(-1))
+        self._both_twins(critic_twin)
         critic_loss = (lap_huber(td_abs.t(), hp.lap_min_priority) if hp.lap
                        else 0.5 * td_abs.t().pow(2).sum(dim=1).mean())
-        g_q = (td.clamp_(-hp.lap_min_priority, hp.lap_min_priority) if hp.lap else td).mul_(1.0 / B)
-        self.critic.backward('c.', c_acts, g_q.unsqueeze(-1))
         self.critic_adam.step()
         buffer.update_priority(lap_priority(td_abs.t(), hp.lap_min_priority, hp.lap_alpha))
         agent.last['critic_loss'] = critic_loss
-        agent.last['q1'] = q[0, :, 0].clone()
+        agent.last['q1'] = ws('c.q.out', 2, B, 1)[0, :, 0].clone()
 
         # Actor: ascend the mean of both critics at (s, pi(s, zs)); no critic weight gradients.
         if agent.updates % hp.policy_delay == 0:
@@ -475,10 +546,14 @@ class TD7FastUpdate:
             if self.sale:
                 pi_acts = self.fixed.g_forward('a.', fixed_first, pi, emb[:, :Z])   # emb = [zsa(s, pi), zs]
             x[:, obs_dim:].copy_(pi)
-            q_pi, q_acts = self.critic.forward('a.', x, emb)
-            agent.last['actor_loss'] = -q_pi.mean()
             g_q = ws('a.gq', 2, B, 1).fill_(-1.0 / (2 * B))
-            g_pi, g_zsa = self.critic.backward('a.', q_acts, g_q, weights=False, wrt=True)
+
+            def actor_twin(k):
+                acts = self.critic.forward_twin('a.', k, x, emb)
+                self.critic.backward_twin('a.', k, acts, g_q[k], weights=False)
+            self._both_twins(actor_twin)
+            agent.last['actor_loss'] = -ws('a.q.out', 2, B, 1).mean()
+            g_pi, g_zsa = self.critic.input_grads('a.', B, act_dim, zsa=self.sale)
             if self.sale:
                 g_pi.add_(self.fixed.g_backward('a.', pi_acts, zs, pi, g_zsa, False, 'act'))
             self.actor.backward('a.', a_acts, g_pi)

@@ -16,6 +16,7 @@ from policies.actor import load_actor
 from policies.config import check_config, load_config
 from policies.cpu import cpu_has_fast_bf16
 from policies.ddpg import resolve_fast_path
+from policies.fast_update import FusedAdam
 from policies.lap import LAPReplay
 
 OBS, ACT = 11, 3
@@ -97,6 +98,42 @@ def test_fp32_fast_path_equals_the_plain_update(flags):
         _compare(plain, fast, buf_plain, buf_fast, RTOL, RTOL)
     assert plain.q_low < plain.q_high   # the range was refreshed from real targets, so clipping was exercised
     assert ('encoder_loss' in fast.losses()) == flags.get('sale', True) and 'actor_loss' in fast.losses()
+
+
+@pytest.mark.parametrize('flags', [{}, {'sale': False}, {'lap': False}], ids=['all', 'sale_off', 'lap_off'])
+def test_two_thread_fast_path_gives_the_one_thread_bytes(flags):
+    """threads: 2 runs the encoder step beside the critic target and twin beside twin, each op single-threaded:
+    losses, gradients, parameters and priorities equal the one-thread fast path's bit for bit (7 updates:
+    actor steps, target refreshes)."""
+    threads = torch.get_num_threads()
+    try:
+        one, two = _agent('fp32', **flags), _agent('fp32', threads=2, **flags)
+        assert one.fast.helper is None and two.fast.helper is not None
+        buf_one, buf_two = _buffer(flags.get('lap', True)), _buffer(flags.get('lap', True))
+        for step in range(7):
+            _step_both(one, two, buf_one, buf_two, 100 + step)
+            assert one.losses() == two.losses()
+            g1, g2 = _grads(one), _grads(two)
+            assert g1.keys() == g2.keys() and all(torch.equal(g1[k], g2[k]) for k in g1)
+            t1, t2 = one.tensors(), two.tensors()
+            assert all(torch.equal(t1[k], t2[k]) for k in t1)
+            assert np.array_equal(buf_one.tree.leaves(buf_one.size), buf_two.tree.leaves(buf_two.size))
+        assert (one.q_low, one.q_high) == (two.q_low, two.q_high)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_two_thread_fast_path_raises_the_helper_threads_error():
+    threads = torch.get_num_threads()
+    fast = _agent('fp32', threads=2).fast
+    try:
+        fast.encoder_adam = None   # the encoder step, on the helper thread, fails on it
+        with pytest.raises(AttributeError):
+            fast.train_step(_buffer())
+        fast.encoder_adam = FusedAdam(fast.agent.encoder_opt)
+        fast.train_step(_buffer())   # the helper thread survived it and serves the next update
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_fast_path_keeps_names_and_live_views():
