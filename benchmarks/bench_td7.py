@@ -15,11 +15,12 @@ Reported per run: steady env steps/s (wall) and per CPU-second, update-only rate
 update-only rate as a % of the fp32 matmul ceiling measured in the same invocation at the update's shapes
 (FLOPs counted by `update_flops`). Per-CPU-second figures are the ones to compare on a shared machine.
 
-Run:  .venv/bin/python benchmarks/bench_td7.py --reference /path/to/TD7 --threads 1 2 [--steps 1500]
+Run:  .venv/bin/python benchmarks/bench_td7.py --reference /path/to/TD7 --threads 1 2 [--steps 1500] [--repeat 3]
 """
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -164,6 +165,12 @@ def child(args):
     print('RESULT ' + json.dumps(out), flush=True)
 
 
+def _median(results):
+    """Per key, the median over a list of result dicts with the same keys."""
+    results = list(results)
+    return {k: statistics.median(r[k] for r in results) for k in results[0]}
+
+
 def run_child(args, name, threads):
     cmd = [sys.executable, os.path.abspath(__file__), '--child', name, '--threads', str(threads),
            '--steps', str(args.steps), '--warmup', str(args.warmup), '--learning-starts', str(args.learning_starts),
@@ -184,6 +191,7 @@ def main():
     ap.add_argument('--warmup', type=int, default=100)
     ap.add_argument('--learning-starts', type=int, default=3000)
     ap.add_argument('--update-reps', type=int, default=100)
+    ap.add_argument('--repeat', type=int, default=1, help='rounds of all runs; each number is the median')
     ap.add_argument('--json', help='also write all numbers here')
     ap.add_argument('--child', help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -201,9 +209,14 @@ def main():
     print('load average at start: %s' % ' '.join('%.1f' % x for x in os.getloadavg()))
     everything = {'flops_per_update': flops, 'args': vars(args), 'runs': {}}
     for threads in args.threads:
-        ceil = run_child(args, 'ceiling', threads)
-        runs = {name: run_child(args, name, threads) for name in RUNS}
-        everything['runs'][threads] = {'ceiling': ceil, **runs}
+        # --repeat: the runs in turn, that many rounds, and each number the median over its rounds; on a
+        # host whose speed drifts (shared cores) a slow spell then lands in one round of every run, not in
+        # all the measurements of one
+        rounds = []
+        for _ in range(args.repeat):
+            rounds.append({name: run_child(args, name, threads) for name in ('ceiling',) + RUNS})
+        ceil, runs = _median(r['ceiling'] for r in rounds), {n: _median(r[n] for r in rounds) for n in RUNS}
+        everything['runs'][threads] = {'ceiling': ceil, **runs, 'rounds': rounds}
         # the ceiling at the update's mix of shapes: the slower of its two product shapes (conservative)
         ceiling_updates = min(ceil.values()) * 1e9 / flops
         print('\n== %d thread(s) ==  fp32 matmul GFLOP/s per CPU-s (x threads): 256x256@256x256 %.0f, '
@@ -220,6 +233,10 @@ def main():
                 r['steps_per_cpu_s'] / ref['steps_per_cpu_s'], r['update_only_per_cpu_s'],
                 r['update_only_per_cpu_s'] / ref['update_only_per_cpu_s'], r['update_only_per_s'], pct,
                 '%.2f' % r['lap_ms_at_1M'] if 'lap_ms_at_1M' in r else '-'))
+        if args.repeat > 1:
+            ratios = lambda n: [r[n]['steps_per_s'] / r['reference']['steps_per_s'] for r in rounds]
+            print('steps/s x ref, per round: %s' % '; '.join(
+                '%s %s' % (n, ' '.join('%.2fx' % x for x in ratios(n))) for n in RUNS[1:]))
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(everything, f, indent=2)
