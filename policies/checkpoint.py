@@ -338,5 +338,8 @@ def restore_rng_states(tensors, np_rng, env=None):
     if env is not None:
         randomization = _randomization(env)
         if randomization is not None and 'obs_running_std' in tensors:
-            randomization.running.load_state_array(tensors['obs_running_std'].numpy())
+            try:
+                randomization.running.load_state_array(tensors['obs_running_std'].numpy())
+            except ValueError as e:
+                raise CheckpointError('train_state.safetensors: %s' % e) from e
         env.unwrapped.np_random.bit_generator.state = tensor_json(tensors['env_rng'])

@@ -475,6 +475,6 @@ def train(cfg, on_step=None):
     wall = time.time() - t_start
     logger.close()
     print('[detctl] %s %s: %d steps in %.0f s (%.1f steps/s), eval %.1f +- %.1f over %d episodes -> %s' % (
-        cfg['algo'], cfg['env_id'], step - step0, wall, (step - step0) / max(wall, 1e-9), final_eval['mean'], final_eval['std'],
-        final_eval['episodes'], final))
+        cfg['algo'], cfg['env_id'], step - step0, wall, (step - step0) / max(wall, 1e-9), final_eval['mean'],
+        final_eval['std'], final_eval['episodes'], final))
     return final

@@ -31,6 +31,7 @@ and the explorer's numpy views see the same tensors as on the plain path.
 """
 import queue
 import threading
+import weakref
 
 import torch
 
@@ -307,9 +308,9 @@ class CriticPass:
             self.l3.append(Dense(W[3][k], b[3][k], grad(gW[3], k), grad(gb[3], k)))
 
     def forward_twin(self, tag, k, x, emb):
-        """Twin k's Q into row k of the (2, rows, 1) buffer `tag`q.out, from x = [s, a] (rows, obs+act) and
-        emb = [zsa, zs] or None; -> what backward_twin needs. The twins share no buffer row, so the two can run
-        on two threads at once."""
+        """-> (twin k's Q (rows, 1), what backward_twin needs), from x = [s, a] (rows, obs+act) and emb = [zsa,
+        zs] or None. Q is row k of the (2, rows, 1) buffer `tag`q.out; the twins share no buffer row, so the
+        two can run on two threads at once."""
         ws, rows, H = self.ws, x.shape[0], self.hidden
         p0, h0, e1, e2, tmp = (ws(tag + 'q.' + n, 2, rows, H)[k] for n in ('p0', 'h0', 'e1', 'e2', 'tmp'))
         m, active = avg_l1_norm_forward(self.l0[k].forward(x, p0), h0, tmp)
@@ -318,8 +319,8 @@ class CriticPass:
             self.l1_emb[k].accumulate(emb, e1)
         elu_(e1, tmp)
         elu_(self.l2[k].forward(e1, e2), tmp)
-        self.l3[k].forward(e2, ws(tag + 'q.out', 2, rows, 1)[k])
-        return x, emb, h0, m, active, e1, e2
+        q = self.l3[k].forward(e2, ws(tag + 'q.out', 2, rows, 1)[k])
+        return q, (x, emb, h0, m, active, e1, e2)
 
     def backward_twin(self, tag, k, acts, g_q, weights=True):
         """From d loss / d Q_k (rows, 1): twin k's weight gradients if `weights`; leaves d loss / d (layer 1's
@@ -356,9 +357,10 @@ class CriticPass:
         return g_act, g_zsa
 
     def forward(self, tag, x, emb):
-        """Both twins: (Q (2, rows, 1), [what backward_twin needs, per twin])."""
-        acts = [self.forward_twin(tag, k, x, emb) for k in range(2)]
-        return self.ws(tag + 'q.out', 2, x.shape[0], 1), acts
+        """Both twins' Q (2, rows, 1), forward only (the critic target)."""
+        for k in range(2):
+            self.forward_twin(tag, k, x, emb)
+        return self.ws(tag + 'q.out', 2, x.shape[0], 1)
 
 
 class HelperThread:
@@ -371,24 +373,30 @@ class HelperThread:
         threading.Thread(target=self._serve, name='td7-update-half', daemon=True).start()
 
     def _serve(self):
-        torch.set_num_threads(1)         # OpenMP's thread count is per thread: a new one starts at the default
+        torch.set_num_threads(1)         # per thread: without it this thread's ops ran on two (and slower)
         torch.set_flush_denormal(True)   # per thread too; this one only ever runs update halves
         with torch.no_grad():
             while True:
                 fn = self.jobs.get()
+                if fn is None:
+                    return
                 try:
                     self.results.put((None, fn()))
                 except BaseException as e:   # handed to the waiting thread
                     self.results.put((e, None))
+                fn = None   # holds the update (and its agent) until the next job otherwise
 
     def start(self, fn):
         self.jobs.put(fn)
 
-    def wait(self):
+    def wait(self, reraise=True):
         error, out = self.results.get()
-        if error is not None:
+        if error is not None and reraise:
             raise error
         return out
+
+    def stop(self):
+        self.jobs.put(None)
 
 
 def _attach_grads(module):
@@ -411,6 +419,7 @@ class TD7FastUpdate:
         if two_threads:
             torch.set_num_threads(1)
             self.helper = HelperThread()
+            weakref.finalize(self, self.helper.stop)
         self.ws = ws = Workspace()
         self.low = low = Bf16Copies() if precision == 'bf16' else None
         self.actor_params = _attach_grads(agent.actor)
@@ -438,15 +447,20 @@ class TD7FastUpdate:
                                     list(agent.fixed_encoder.parameters())),
                                    (list(agent.fixed_encoder.parameters()), self.encoder_params)]
 
-    def _both_twins(self, half):
-        """half(0) and half(1): on the helper thread and this one at once where there is one."""
+    def _beside(self, on_helper, here):
+        """-> here(), run on this thread while on_helper() runs on the helper thread (one after the other
+        without one). The helper is waited for even when here() raises, so the next update starts in step."""
         if self.helper is None:
-            half(0)
-            half(1)
-        else:
-            self.helper.start(lambda: half(1))
-            half(0)
-            self.helper.wait()
+            on_helper()
+            return here()
+        self.helper.start(on_helper)
+        try:
+            out = here()
+        except BaseException:
+            self.helper.wait(reraise=False)
+            raise
+        self.helper.wait()
+        return out
 
     def _encoder_step(self, obs, act, next_obs):
         """SALE: g(f(s), a) regresses onto f(s') of the learning encoder; f runs once over [s; s']. Reads and
@@ -466,43 +480,31 @@ class TD7FastUpdate:
         enc.f_backward('enc.', f_acts, g_zs, B)
         self.encoder_adam.step()
 
-    @torch.no_grad()
-    def train_step(self, buffer):
-        agent, hp, ws, low = self.agent, self.agent.hp, self.ws, self.low
-        if low is not None:
-            low.refresh()    # masters changed since the last update (Adam, target refresh, checkpoint load)
-        batch = buffer.sample(hp.batch_size)
-        obs, act, rew, next_obs, done = (batch[k] for k in LAPReplay.FIELDS)
-        agent.updates += 1
+    def _critic_target(self, obs, act, rew, next_obs, done):
+        """y from the target networks and the fixed target encoder: smoothed target action, min over the twin
+        targets, clipped; the clipping range seen so far widened by it. -> (y, emb, zs, the fixed g's
+        first-layer product with zs), emb = [zsa, zs] of the fixed encoder at (s, a)."""
+        agent, hp, ws = self.agent, self.agent.hp, self.ws
         B, obs_dim, act_dim = obs.shape[0], obs.shape[1], act.shape[1]
-        helper = self.helper if self.sale else None
-        if self.sale:
-            if helper is not None:
-                helper.start(lambda: self._encoder_step(obs, act, next_obs))
-            else:
-                self._encoder_step(obs, act, next_obs)
-
         # the embeddings actor and critics read: [zsa, zs] pairs in one buffer each, from the fixed encoders
-        emb = emb_next = zs = None
+        emb = emb_next = zs = zs_next = fixed_first = None
         if self.sale:
             Z = self.zs_dim
             emb, emb_next = ws('emb', B, 2 * Z), ws('emb.next', B, 2 * Z)
             self.fixed_target.f_forward('ft.', next_obs, emb_next[:, Z:])
             self.fixed.f_forward('fx.', obs, emb[:, Z:])
-            zs = emb[:, Z:]
-
-        # Critic target: smoothed target action, min over the twin targets, clipped, y.
-        next_act, _ = self.actor_target.forward('t.', next_obs, emb_next[:, self.zs_dim:] if self.sale else None)
+            zs, zs_next = emb[:, Z:], emb_next[:, Z:]
+        next_act, _ = self.actor_target.forward('t.', next_obs, zs_next)
         noise = ws('noise', B, act_dim).normal_()    # the plain path's torch.randn_like(act)
         noise.mul_(hp.target_noise).clamp_(-hp.target_noise_clip, hp.target_noise_clip)
         next_act.add_(noise).clamp_(-1.0, 1.0)
         if self.sale:
             ft = self.fixed_target
-            ft.g_forward('ft.', ft.g_first(emb_next[:, Z:], ws('ft.first', B, ft.hidden)), next_act, emb_next[:, :Z])
+            ft.g_forward('ft.', ft.g_first(zs_next, ws('ft.first', B, ft.hidden)), next_act, emb_next[:, :Z])
         x_next = ws('x.next', B, obs_dim + act_dim)
         x_next[:, :obs_dim].copy_(next_obs)
         x_next[:, obs_dim:].copy_(next_act)
-        q_next, _ = self.critic_target.forward('t.', x_next, emb_next)
+        q_next = self.critic_target.forward('t.', x_next, emb_next)
         q_next = torch.minimum(q_next[0, :, 0], q_next[1, :, 0])
         if hp.value_clipping:
             q_next.clamp_(agent.q_low, agent.q_high)
@@ -514,8 +516,23 @@ class TD7FastUpdate:
             fx = self.fixed
             fixed_first = fx.g_first(zs, ws('fx.first', B, fx.hidden))   # shared with the actor step
             fx.g_forward('fx.', fixed_first, act, emb[:, :Z])
-        if helper is not None:
-            helper.wait()   # the encoder step
+        return y, emb, zs, fixed_first
+
+    @torch.no_grad()
+    def train_step(self, buffer):
+        agent, hp, ws, low = self.agent, self.agent.hp, self.ws, self.low
+        if low is not None:
+            low.refresh()    # masters changed since the last update (Adam, target refresh, checkpoint load)
+        batch = buffer.sample(hp.batch_size)
+        obs, act, rew, next_obs, done = (batch[k] for k in LAPReplay.FIELDS)
+        agent.updates += 1
+        B, obs_dim, act_dim = obs.shape[0], obs.shape[1], act.shape[1]
+        Z = self.zs_dim if self.sale else 0
+        targets = lambda: self._critic_target(obs, act, rew, next_obs, done)
+        if self.sale:   # the encoder step reads and writes only the learning encoder; the targets the fixed ones
+            y, emb, zs, fixed_first = self._beside(lambda: self._encoder_step(obs, act, next_obs), targets)
+        else:
+            y, emb, zs, fixed_first = targets()
 
         # Critic: LAP Huber (or squared) loss; d loss / d Q = clamp(Q - y, +-min_priority) / B (or (Q - y) / B).
         x = ws('x', B, obs_dim + act_dim)
@@ -524,12 +541,12 @@ class TD7FastUpdate:
         td, td_abs = ws('td', 2, B), ws('td.abs', 2, B)
 
         def critic_twin(k):
-            acts = self.critic.forward_twin('c.', k, x, emb)
-            torch.sub(ws('c.q.out', 2, B, 1)[k, :, 0], y, out=td[k])
+            q, acts = self.critic.forward_twin('c.', k, x, emb)
+            torch.sub(q[:, 0], y, out=td[k])
             torch.abs(td[k], out=td_abs[k])
             g_q = (td[k].clamp_(-hp.lap_min_priority, hp.lap_min_priority) if hp.lap else td[k]).mul_(1.0 / B)
             self.critic.backward_twin('c.', k, acts, g_q.unsqueeze(-1))
-        self._both_twins(critic_twin)
+        self._beside(lambda: critic_twin(1), lambda: critic_twin(0))
         critic_loss = (lap_huber(td_abs.t(), hp.lap_min_priority) if hp.lap
                        else 0.5 * td_abs.t().pow(2).sum(dim=1).mean())
         self.critic_adam.step()
@@ -549,9 +566,9 @@ class TD7FastUpdate:
             g_q = ws('a.gq', 2, B, 1).fill_(-1.0 / (2 * B))
 
             def actor_twin(k):
-                acts = self.critic.forward_twin('a.', k, x, emb)
+                _, acts = self.critic.forward_twin('a.', k, x, emb)
                 self.critic.backward_twin('a.', k, acts, g_q[k], weights=False)
-            self._both_twins(actor_twin)
+            self._beside(lambda: actor_twin(1), lambda: actor_twin(0))
             agent.last['actor_loss'] = -ws('a.q.out', 2, B, 1).mean()
             g_pi, g_zsa = self.critic.input_grads('a.', B, act_dim, zsa=self.sale)
             if self.sale:

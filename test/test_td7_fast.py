@@ -16,7 +16,6 @@ from policies.actor import load_actor
 from policies.config import check_config, load_config
 from policies.cpu import cpu_has_fast_bf16
 from policies.ddpg import resolve_fast_path
-from policies.fast_update import FusedAdam
 from policies.lap import LAPReplay
 
 OBS, ACT = 11, 3
@@ -100,40 +99,62 @@ def test_fp32_fast_path_equals_the_plain_update(flags):
     assert ('encoder_loss' in fast.losses()) == flags.get('sale', True) and 'actor_loss' in fast.losses()
 
 
-@pytest.mark.parametrize('flags', [{}, {'sale': False}, {'lap': False}], ids=['all', 'sale_off', 'lap_off'])
-def test_two_thread_fast_path_gives_the_one_thread_bytes(flags):
+def _assert_same_bytes(one, two, buf_one, buf_two):
+    assert one.losses() == two.losses()
+    g1, g2 = _grads(one), _grads(two)
+    assert g1.keys() == g2.keys() and all(torch.equal(g1[k], g2[k]) for k in g1)
+    t1, t2 = one.tensors(), two.tensors()
+    assert all(torch.equal(t1[k], t2[k]) for k in t1)
+    assert np.array_equal(buf_one.tree.leaves(buf_one.size), buf_two.tree.leaves(buf_two.size))
+    assert (one.q_low, one.q_high, one.seen_low, one.seen_high) == (two.q_low, two.q_high, two.seen_low,
+                                                                    two.seen_high)
+
+
+@pytest.fixture
+def torch_threads():
+    """The two-thread path sets the process's intra-op count to 1; the other tests get theirs back."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize('precision,flags', [
+    ('fp32', {}), ('fp32', {'sale': False}), ('fp32', {'lap': False}),
+    pytest.param('bf16', {}, marks=pytest.mark.skipif(not cpu_has_fast_bf16(), reason='bf16 emulated without AMX')),
+], ids=['fp32', 'fp32_sale_off', 'fp32_lap_off', 'bf16'])
+def test_two_thread_fast_path_gives_the_one_thread_bytes(precision, flags, torch_threads):
     """threads: 2 runs the encoder step beside the critic target and twin beside twin, each op single-threaded:
     losses, gradients, parameters and priorities equal the one-thread fast path's bit for bit (7 updates:
     actor steps, target refreshes)."""
-    threads = torch.get_num_threads()
-    try:
-        one, two = _agent('fp32', **flags), _agent('fp32', threads=2, **flags)
-        assert one.fast.helper is None and two.fast.helper is not None
-        buf_one, buf_two = _buffer(flags.get('lap', True)), _buffer(flags.get('lap', True))
-        for step in range(7):
-            _step_both(one, two, buf_one, buf_two, 100 + step)
-            assert one.losses() == two.losses()
-            g1, g2 = _grads(one), _grads(two)
-            assert g1.keys() == g2.keys() and all(torch.equal(g1[k], g2[k]) for k in g1)
-            t1, t2 = one.tensors(), two.tensors()
-            assert all(torch.equal(t1[k], t2[k]) for k in t1)
-            assert np.array_equal(buf_one.tree.leaves(buf_one.size), buf_two.tree.leaves(buf_two.size))
-        assert (one.q_low, one.q_high) == (two.q_low, two.q_high)
-    finally:
-        torch.set_num_threads(threads)
+    one, two = _agent(precision, **flags), _agent(precision, threads=2, **flags)
+    assert one.fast.helper is None and two.fast.helper is not None
+    buf_one, buf_two = _buffer(flags.get('lap', True)), _buffer(flags.get('lap', True))
+    for step in range(7):
+        _step_both(one, two, buf_one, buf_two, 100 + step)
+        _assert_same_bytes(one, two, buf_one, buf_two)
 
 
-def test_two_thread_fast_path_raises_the_helper_threads_error():
-    threads = torch.get_num_threads()
-    fast = _agent('fp32', threads=2).fast
-    try:
-        fast.encoder_adam = None   # the encoder step, on the helper thread, fails on it
+@pytest.mark.parametrize('fails', ['helper', 'here'])
+def test_two_thread_fast_path_after_an_error_in_either_half(fails, torch_threads):
+    """An error in either half reaches the caller once both halves have stopped, so the next update starts in
+    step. Where the targets (this thread's half) fail, the encoder step before them is complete in both paths,
+    so the bytes stay the one-thread path's; where the encoder step fails, the targets have run here only."""
+    one, two = _agent('fp32'), _agent('fp32', threads=2)
+    buf_one, buf_two = _buffer(), _buffer()
+    _step_both(one, two, buf_one, buf_two, 100)
+    name = {'helper': 'encoder_adam', 'here': 'actor_target'}[fails]   # used by the encoder step / the targets
+    for agent, buf in ((one, buf_one), (two, buf_two)):
+        kept = getattr(agent.fast, name)
+        setattr(agent.fast, name, None)
         with pytest.raises(AttributeError):
-            fast.train_step(_buffer())
-        fast.encoder_adam = FusedAdam(fast.agent.encoder_opt)
-        fast.train_step(_buffer())   # the helper thread survived it and serves the next update
-    finally:
-        torch.set_num_threads(threads)
+            agent.train_step(buf)
+        setattr(agent.fast, name, kept)
+    assert two.fast.helper.results.empty() and two.fast.helper.jobs.empty()
+    for step in range(3):
+        _step_both(one, two, buf_one, buf_two, 200 + step)
+        if fails == 'here':
+            _assert_same_bytes(one, two, buf_one, buf_two)
+    assert two.fast.helper.results.empty()
 
 
 def test_fast_path_keeps_names_and_live_views():
