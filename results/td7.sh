@@ -22,6 +22,8 @@ run() {  # name env seed [args...]
   fi
   echo "== $env $name ($(date -u +%H:%M))"
   RUN_NAME=$name results/train.sh td7 "$env" "$seed" --set total_steps="$STEPS" --set threads=1 "$@"
+  # stopped before its end (SIGTERM, pause_at): the lane stops too, instead of starting its next run
+  [ -d "$ROOT/$env/$name/final" ] || { echo "== $env $name stopped before $STEPS steps: lane ends"; exit 0; }
 }
 case ${1:?lane 1 or 2} in
   1) run td7-s0 Hopper-v5 0
