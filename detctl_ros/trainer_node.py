@@ -240,8 +240,9 @@ class TrainerNode(Node):
 
     # ------------------------------------------------------------------------------------ pacing
     def pace(self):
-        """Hold the simulated sources while the learner is behind (lockstep bridges simply wait)."""
-        lag = self.learner.updates_due()
+        """Hold the simulated sources while the learner is behind (lockstep bridges simply wait). What is queued
+        counts: the learner thread inserts it only between bursts of updates and checkpoints."""
+        lag = self.learner.updates_due(pending=len(self.queue))
         if not self.paced and lag > self.max_update_lag:
             self.paced = True
             self.pauses += 1

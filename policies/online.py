@@ -184,11 +184,13 @@ class OnlineLearner:
     def updates(self):
         return self.agent.critic_updates
 
-    def updates_due(self):
-        """Updates owed at the configured ratio once replay holds learning_starts transitions."""
-        if self.inserted < max(self.learning_starts, 1) or len(self.buffer) < self.cfg['batch_size']:
+    def updates_due(self, pending=0):
+        """Updates owed at the configured ratio once replay holds learning_starts transitions; `pending`:
+        transitions received but not inserted yet, counted as if they were (what pacing must see)."""
+        inserted = self.inserted + pending
+        if inserted < max(self.learning_starts, 1) or len(self.buffer) + pending < self.cfg['batch_size']:
             return 0
-        return max(0, int((self.inserted - self.learning_starts) * self.utd) - self.updates)
+        return max(0, int((inserted - self.learning_starts) * self.utd) - self.updates)
 
     def update(self):
         self.agent.update(self.buffer.sample(self.cfg['batch_size']))
