@@ -26,8 +26,8 @@ TRAINER_NODE_PARAMS = ParamTable('trainer_node', [
     Param('max_updates', 0, 'stop after this many updates: final checkpoint, exit (0=never)', range=NON_NEGATIVE,
           **RO),
     Param('max_update_lag', 0, 'simulated sources: pause the bridges (their pause service) while more updates than '
-          'this are owed, resume at half, so the update-to-data ratio holds on a busy CPU (0 = never pause: live '
-          'robots)', range=NON_NEGATIVE, **RO),
+          'this are owed (transitions received but still queued count as inserted), resume at half, so the '
+          'update-to-data ratio holds on a busy CPU (0 = never pause: live robots)', range=NON_NEGATIVE, **RO),
     Param('queue_depth', 10000, 'keep-last depth of the transitions subscriptions', range=(1, None), **RO),
     Param('diagnostics_period', 1.0, 's between /diagnostics messages', **RO),
     Param('log_throttle', 1.0, 's between repeated log lines of one rejection reason', range=NON_NEGATIVE, **RO),
