@@ -242,7 +242,7 @@ class TrainerNode(Node):
     def pace(self):
         """Hold the simulated sources while the learner is behind (lockstep bridges simply wait). What is queued
         counts: the learner thread inserts it only between bursts of updates and checkpoints."""
-        lag = self.learner.updates_due(pending=len(self.queue))
+        lag = self.learner.updates_due(pending=self.queue.__len__)
         if not self.paced and lag > self.max_update_lag:
             self.paced = True
             self.pauses += 1
@@ -270,7 +270,8 @@ class TrainerNode(Node):
         fqn = self.get_fully_qualified_name()
         rets = [r for s in L.sources.values() for r in s.returns]
         vals = {'replay_size': len(L.buffer), 'received_total': L.inserted, 'updates': L.updates,
-                'updates_per_s': '%.1f' % self.update_rate.rate(now), 'updates_due': L.updates_due(),
+                'updates_per_s': '%.1f' % self.update_rate.rate(now),
+                'updates_due': L.updates_due(pending=self.queue.__len__),
                 'queued': len(self.queue), 'utd': L.utd, 'episodes': L.episodes(),
                 'recent_return_mean': '%.2f' % (sum(rets) / len(rets)) if rets else 'nan',
                 'last_checkpoint': self.last_checkpoint, 'persists': self.persists,

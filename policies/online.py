@@ -184,11 +184,15 @@ class OnlineLearner:
     def updates(self):
         return self.agent.critic_updates
 
-    def updates_due(self, pending=0):
-        """Updates owed at the configured ratio once replay holds learning_starts transitions; `pending`:
-        transitions received but not inserted yet, counted as if they were (what pacing must see)."""
-        inserted = self.inserted + pending
-        if inserted < max(self.learning_starts, 1) or len(self.buffer) + pending < self.cfg['batch_size']:
+    def updates_due(self, pending=None):
+        """Updates owed at the configured ratio once replay holds learning_starts transitions. `pending`: a
+        callable -> how many transitions were received but not inserted yet, counted as if they were (what
+        pacing must see). It is called after the inserted count is read, so a transition the learner thread
+        inserts meanwhile is missed once (the next call sees it) rather than counted twice."""
+        inserted, size = self.inserted, len(self.buffer)
+        queued = pending() if pending is not None else 0
+        inserted, size = inserted + queued, size + queued
+        if inserted < max(self.learning_starts, 1) or size < self.cfg['batch_size']:
             return 0
         return max(0, int((inserted - self.learning_starts) * self.utd) - self.updates)
 

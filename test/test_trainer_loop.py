@@ -54,8 +54,8 @@ def test_bridge_explorer_trainer_loop_learns_inverted_pendulum(tmp_path):
         assert seen['recent_return_mean'] != 'nan', seen
         assert 'critic_loss' in seen and seen['source']['missing'] == '0', seen
         # the trainer held the lockstep bridge while it was behind, so the update-to-data ratio held near 1: the
-        # lag stays near max_update_lag (100) plus what the bridge steps while a pause request is on its way (more
-        # on a loaded machine); unpaced, the bridge outruns the learner several times over (replay ~80000)
+        # lag is max_update_lag (100) plus what the bridge steps while a pause request is on its way, for which
+        # the bound allows 1500 on a loaded machine; unpaced, the bridge outruns the learner (replay ~80000)
         print('replay %s, updates %s, pauses %s' % (seen['replay_size'], seen['updates'], seen['pauses']))
         assert int(seen['pauses']) > 0 and int(seen['replay_size']) <= UPDATES + 1000 + 1500, seen
         # the explorer followed the announcements: it hot-reloaded several of the trainer's checkpoints

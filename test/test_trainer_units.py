@@ -86,7 +86,7 @@ def test_updates_follow_warmup_and_ratio():
     for i in range(20):
         L.offer('/a', tr(i))
     assert L.updates_due() == 0  # learning_starts=20 reached only now: nothing owed yet
-    assert L.updates_due(pending=4) == 2
+    assert L.updates_due(pending=lambda: 4) == 2
     for i in range(20, 40):
         L.offer('/a', tr(i))
     assert L.updates_due() == 10  # (40 - 20) * 0.5
@@ -94,7 +94,7 @@ def test_updates_follow_warmup_and_ratio():
         L.update()
     assert L.updates == 4 and L.updates_due() == 6
     # pacing counts what is received but still queued as if it were in replay
-    assert L.updates_due(pending=10) == 11
+    assert L.updates_due(pending=lambda: 10) == 11
     assert set(L.losses()) >= {'critic_loss', 'q_mean'}
 
 
