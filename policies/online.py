@@ -190,8 +190,9 @@ class OnlineLearner:
         pacing must see). It is called after the inserted count is read, so a transition the learner thread
         inserts meanwhile is missed once (the next call sees it) rather than counted twice."""
         inserted, size = self.inserted, len(self.buffer)
-        queued = pending() if pending is not None else 0
-        inserted, size = inserted + queued, size + queued
+        if pending is not None:
+            queued = pending()
+            inserted, size = inserted + queued, size + queued
         if inserted < max(self.learning_starts, 1) or size < self.cfg['batch_size']:
             return 0
         return max(0, int((inserted - self.learning_starts) * self.utd) - self.updates)
