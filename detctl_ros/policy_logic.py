@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from policies.action_history import history_steps
+from policies.action_history import history_steps, observation_steps, remembered_values
 from policies.schedules import linear_schedule   # the trainer's exploration-noise schedule
 from sim_bridge.spec import ActionMap, ObservationBuilder
 
@@ -220,13 +220,13 @@ def checkpoint_problems(manifest, command_joints=None, seen_joints=None, allow_e
         probs.append('observation elements %s (%d in all) are not observable on joint_states/odom, only on a '
                      "simulator's observation_extras" % (extra[:6], len(extra)))
     actor = (manifest.get('networks') or {}).get('actor') or {}
-    try:
-        remembered = history_steps(manifest) * len(act_spec['joints'])   # the actor reads its last actions too
+    dim = obs_spec.get('dim')
+    try:   # the actor reads its last actions and observations too
+        remembered = remembered_values(manifest, len(act_spec['joints']), dim or 0)
     except ValueError as e:
         return [str(e)]
-    dim = obs_spec.get('dim')
     if actor.get('obs_dim') not in (None, dim if dim is None else dim + remembered):
-        more = ' + %d remembered action values' % remembered if remembered else ''
+        more = ' + %d remembered values' % remembered if remembered else ''
         probs.append('actor obs_dim %s != observation_spec dim %s%s' % (actor.get('obs_dim'), dim, more))
     if actor.get('act_dim') not in (None, len(act_spec['joints'])):
         probs.append('actor act_dim %s != %d actuated joints' % (actor.get('act_dim'), len(act_spec['joints'])))
@@ -324,13 +324,15 @@ class Served:
         self.efforts = EffortMapper(self.manifest['action_spec'], command_joints)
         self.required_joints = set(self.obs.required_joints)
         self.explore = explore  # ExplorationNoise or None (deterministic)
-        self.remembers = history_steps(self.manifest)   # its last actions, read with the state
+        # its last actions and observations, read with the state
+        self.remembers = history_steps(self.manifest) + observation_steps(self.manifest)
         if self.remembers and explore is not None:
-            raise ValueError('an actor that reads its last %d actions serves deterministically only: the '
-                             "simulator's transitions carry no action history to learn from" % self.remembers)
+            raise ValueError("an actor that reads its last %d actions and %d observations serves deterministically "
+                             "only: the simulator's transitions carry no history to learn from"
+                             % (history_steps(self.manifest), observation_steps(self.manifest)))
 
     def reset_memory(self):
-        """A new episode (or activation): an actor that reads its last actions starts from none."""
+        """A new episode (or activation): an actor that reads its last actions or observations starts from none."""
         if self.remembers:
             self.actor.reset()
 
@@ -340,7 +342,7 @@ class Served:
             self.actor.history.push(self.efforts.amap.effort_to_ctrl(effort))
 
     def continue_memory(self, previous):
-        """Hot reload: the commands `previous` sent are still the last ones sent."""
+        """Hot reload: the commands `previous` sent (and the states it saw) are still the last ones."""
         if self.remembers and previous.remembers:
             self.actor.history.continue_from(previous.actor.history)
 

@@ -1,19 +1,23 @@
-"""Actors that read their own last commands: the observation extended by the last k actions.
+"""Actors that read their own last commands, and optionally their last observations: the observation
+extended by a record of the last k actions and the last m observations.
 
 A controller whose commands reach the robot a control period or two late is not looking at a Markov state:
 what happens next depends on commands still on their way. Giving the actor the last k actions it commanded
 restores the missing state for a delay of up to k steps (legged-robot policies read their last action for the
-same reason). The actor's input is then
+same reason). When the delay itself varies (0 on one robot, 1 on another), the last observations tell the
+actor which: the step from o(t-1) to o(t) shows whether a(t-1) or a(t-2) drove it. The actor's input is then
 
-    [env observation, a(t-1), a(t-2), ..., a(t-k)]
+    [env observation o(t), a(t-1), ..., a(t-k), o(t-1), ..., o(t-m)]
 
-each action in the actor's normalised units (-1..1 across each joint's action range, clipped there), zeros
-before an episode's first command. The config key `action_history: k` turns it on in training
-(policies.envs.ActionHistoryObservation, the outermost wrapper: it records what the agent commanded, before
-any simulated delay); the manifest keeps k, and every consumer serves the actor through `RememberingActor`,
-which keeps the same record of its own outputs, so `detctl eval`, the robustness matrix and policy_node build
-the same input bytes from the same commands. The record is cleared at each episode start (`reset`);
-policy_node clears it on activation and at each `episodes` summary of a simulator.
+each action in the actor's normalised units (-1..1 across each joint's action range, clipped there), each
+past observation as the env gave it; zeros before an episode's first command and first observation. The
+config keys `action_history: k` and `observation_history: m` turn it on in training
+(policies.envs.MemoryObservation, the outermost wrapper: it records what the agent commanded, before any
+simulated delay, and what it was shown); the manifest keeps k and m, and every consumer serves the actor
+through `RememberingActor`, which keeps the same record of its own inputs and outputs, so `detctl eval`, the
+robustness matrix and policy_node build the same input bytes from the same commands. The record is cleared
+at each episode start (`reset`); policy_node clears it on activation and at each `episodes` summary of a
+simulator.
 """
 import numpy as np
 
@@ -26,59 +30,103 @@ def normalise(action, low, high):
 
 
 class History:
-    """The last `steps` commands, newest first, as one float64 vector of steps x act_dim values."""
+    """The actor's record: its last `steps` commands, newest first, then its last `observations` observations
+    of `obs_dim` values, newest first; one float64 vector of steps x act_dim + observations x obs_dim values."""
 
-    def __init__(self, steps, low, high):
-        if int(steps) != steps or steps < 1:
-            raise ValueError('action_history counts control steps: an integer >= 1, not %r' % (steps,))
-        self.steps = int(steps)
+    def __init__(self, steps, low, high, observations=0, obs_dim=0):
+        for key, n in (('action_history', steps), ('observation_history', observations)):
+            if isinstance(n, bool) or int(n) != n or n < 0:
+                raise ValueError('%s counts control steps: an integer >= 0, not %r' % (key, n))
+        if steps < 1 and observations < 1:
+            raise ValueError('action_history / observation_history: at least one must be >= 1')
+        self.steps, self.observations, self.obs_dim = int(steps), int(observations), int(obs_dim)
+        if self.observations and self.obs_dim < 1:
+            raise ValueError('observation_history needs the observation size, got %r' % (obs_dim,))
         self.low = np.asarray(low, dtype=np.float64).reshape(-1)
         self.high = np.asarray(high, dtype=np.float64).reshape(-1)
         if self.low.shape != self.high.shape or not (np.isfinite(self.low).all() and np.isfinite(self.high).all()):
             raise ValueError('action_history needs finite action bounds, got low %s high %s' % (low, high))
         self.act_dim = self.low.size
-        self.values = np.zeros(self.steps * self.act_dim)
+        self.n_actions = self.steps * self.act_dim   # values[:n_actions] the commands, then the observations
+        self.values = np.zeros(self.n_actions + self.observations * self.obs_dim)
 
     def reset(self):
         self.values[:] = 0.0
 
     def push(self, action):
+        """Record a command sent (nothing to do for an actor that reads no commands)."""
+        if not self.steps:
+            return
         a = normalise(np.asarray(action).reshape(-1), self.low, self.high)
-        self.values[self.act_dim:] = self.values[:-self.act_dim].copy()
-        self.values[:self.act_dim] = a
+        acts = self.values[:self.n_actions]
+        acts[self.act_dim:] = acts[:-self.act_dim].copy()
+        acts[:self.act_dim] = a
+
+    def observe(self, obs):
+        """Record an observation shown to the actor (after `extend` built its input from it)."""
+        if not self.observations:
+            return
+        seen = self.values[self.n_actions:]
+        seen[self.obs_dim:] = seen[:-self.obs_dim].copy()
+        seen[:self.obs_dim] = np.asarray(obs, dtype=np.float64).reshape(-1)
 
     def continue_from(self, other):
-        """Take over another record of the same actions (a reloaded actor keeps the commands already sent):
-        as many of its newest entries as both hold; nothing where the action bounds differ."""
-        same = other.act_dim == self.act_dim and np.array_equal(other.low, self.low)
-        if same and np.array_equal(other.high, self.high):
-            n = min(self.values.size, other.values.size)
-            self.values[:] = 0.0
-            self.values[:n] = other.values[:n]
+        """Take over another record of the same commands and observations (a reloaded actor keeps what was
+        already sent and seen): as many of its newest entries of each as both hold; no commands where the
+        action bounds differ, no observations where their sizes differ."""
+        theirs = other.values.copy()
+        self.values[:] = 0.0
+        if other.act_dim == self.act_dim and np.array_equal(other.low, self.low) \
+                and np.array_equal(other.high, self.high):
+            n = min(self.n_actions, other.n_actions)
+            self.values[:n] = theirs[:n]
+        if other.obs_dim == self.obs_dim:
+            n = min(self.values.size - self.n_actions, theirs.size - other.n_actions)
+            self.values[self.n_actions:self.n_actions + n] = theirs[other.n_actions:other.n_actions + n]
 
     def extend(self, obs):
         """The actor's input: the observation (flattened) followed by the record."""
         return np.concatenate([np.asarray(obs, dtype=np.float64).reshape(-1), self.values])
 
 
+def _count(manifest, key):
+    n = (manifest or {}).get(key) or 0
+    if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+        raise ValueError('manifest %s must be a count of control steps (0 or more), not %r' % (key, n))
+    return n
+
+
 def history_steps(manifest):
-    """k of a checkpoint's manifest (0: the actor reads the env observation alone)."""
-    k = (manifest or {}).get('action_history') or 0
-    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
-        raise ValueError('manifest action_history must be a count of control steps (0 or more), not %r' % (k,))
-    return k
+    """k of a checkpoint's manifest: the past commands its actor reads (0: none)."""
+    return _count(manifest, 'action_history')
+
+
+def observation_steps(manifest):
+    """m of a checkpoint's manifest: the past observations its actor reads (0: none)."""
+    return _count(manifest, 'observation_history')
+
+
+def remembered_values(manifest, act_dim, obs_dim):
+    """How many values the actor reads after the observation (its record of commands and observations)."""
+    return history_steps(manifest) * act_dim + observation_steps(manifest) * obs_dim
 
 
 class RememberingActor:
     """An actor (DeterministicActor / OnnxActor interface) fed the env observation: it appends its record of
-    its own last k outputs, and records each new output. `reset()` at every episode start."""
+    its own last k outputs and last m inputs, and records each new one. `reset()` at every episode start."""
 
-    def __init__(self, actor, steps, low, high):
+    def __init__(self, actor, steps, low, high, observations=0):
         self.actor = actor
-        self.history = History(steps, low, high)
+        act_dim = np.asarray(low).size
+        # the network reads obs_dim + k x act_dim + m x obs_dim values
+        obs_dim, uneven = divmod(actor.obs_dim - int(steps) * act_dim, 1 + int(observations))
+        if uneven or obs_dim < 1:
+            raise ValueError('an actor reading %d values cannot read an observation, %d past commands of %d and '
+                             '%d past observations' % (actor.obs_dim, steps, act_dim, observations))
+        self.history = History(steps, low, high, observations, obs_dim)
         self.manifest = getattr(actor, 'manifest', {})
         self.action_spec = getattr(actor, 'action_spec', None)
-        self.obs_dim = actor.obs_dim - self.history.values.size   # what the caller passes
+        self.obs_dim = obs_dim   # what the caller passes
 
     def reset(self):
         self.history.reset()
@@ -86,9 +134,12 @@ class RememberingActor:
     def act(self, obs):
         x = np.asarray(obs, dtype=np.float64).reshape(-1)
         if x.shape != (self.obs_dim,):
-            raise ValueError('observation has shape %s, actor expects (%d,) (plus its %d remembered actions)'
-                             % (np.shape(obs), self.obs_dim, self.history.steps))
-        action = self.actor.act(self.history.extend(x))
+            raise ValueError('observation has shape %s, actor expects (%d,) (plus its %d remembered actions and %d '
+                             'observations)' % (np.shape(obs), self.obs_dim, self.history.steps,
+                                                self.history.observations))
+        inputs = self.history.extend(x)
+        self.history.observe(x)
+        action = self.actor.act(inputs)
         if np.isfinite(action).all():   # else the caller's fallback is the command sent (and recorded)
             self.history.push(action)
         return action
@@ -99,14 +150,16 @@ class RememberingActor:
         return getattr(self.actor, name)
 
 
-def with_memory(actor, manifest=None, steps=None):
-    """`actor` as its checkpoint serves it: wrapped in a RememberingActor where the manifest (or `steps`)
-    says it reads its last actions, else unchanged."""
+def with_memory(actor, manifest=None, steps=None, observations=None):
+    """`actor` as its checkpoint serves it: wrapped in a RememberingActor where the manifest (or `steps` /
+    `observations`) says it reads its last actions or observations, else unchanged."""
     manifest = manifest if manifest is not None else getattr(actor, 'manifest', {})
     k = history_steps(manifest) if steps is None else int(steps)
-    if k <= 0:
+    m = observation_steps(manifest) if observations is None else int(observations)
+    if k <= 0 and m <= 0:
         return actor
     spec = (manifest or {}).get('action_spec') or getattr(actor, 'action_spec', None) or {}
     if spec.get('low') is None or spec.get('high') is None:
-        raise ValueError('an actor with action_history needs action bounds in its action_spec')
-    return RememberingActor(actor, k, spec['low'], spec['high'])
+        raise ValueError('an actor with action_history / observation_history needs action bounds in its '
+                         'action_spec')
+    return RememberingActor(actor, max(k, 0), spec['low'], spec['high'], observations=max(m, 0))

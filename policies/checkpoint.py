@@ -67,8 +67,10 @@ def manifest(cfg, networks, observation_spec, action_spec, env_steps, episodes, 
         'networks': networks, 'observation_spec': observation_spec, 'action_spec': action_spec,
         'seed': cfg['seed'], 'env_steps': env_steps, 'episodes': episodes, 'updates': updates,
         'eval': eval_result, 'serve': serve, 'resumable': resumable,
-        # k > 0: the actor's input is the observation and its own last k actions (policies/action_history.py)
-        'action_history': int(cfg.get('action_history') or 0), **extra, **provenance(),
+        # k, m > 0: the actor's input is the observation, its own last k actions and its last m observations
+        # (policies/action_history.py)
+        'action_history': int(cfg.get('action_history') or 0),
+        'observation_history': int(cfg.get('observation_history') or 0), **extra, **provenance(),
     }
 
 

@@ -28,7 +28,7 @@ from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
 from policies.config import option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
-from policies.action_history import history_steps, with_memory
+from policies.action_history import history_steps, observation_steps, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
 from policies.evaluate import evaluate
@@ -305,15 +305,18 @@ def init_networks(path, agent, cfg):
     """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
     optimisers, counters and replay stay fresh. The checkpoint must be a ddpg / td3 one of the same env with
     the same critic count (twin_critics), hold the critics (a periodic, stopped or final checkpoint, not an
-    actor-only `best` or shipped actor), read at most the run's action_history, and match its sizes and
-    hidden widths."""
+    actor-only `best` or shipped actor), read at most the run's action_history and as many past observations
+    (observation_history), and match its sizes and hidden widths."""
     def refuse(why):
         raise ckpt.CheckpointError('init_from %s: %s' % (path, why))
     try:
         tensors, manifest = ckpt.load_checkpoint(path)
-        had = history_steps(manifest)
+        had, seen = history_steps(manifest), observation_steps(manifest)
     except (ckpt.CheckpointError, ValueError) as e:
         refuse(str(e))
+    if seen != int(cfg['observation_history']):
+        refuse('reads %d past observations, this run %d (observation_history): starting from a network needs '
+               'the same count' % (seen, cfg['observation_history']))
     if manifest.get('algo') not in ('ddpg', 'td3'):
         refuse('a %s checkpoint; ddpg / td3 start only from ddpg / td3 networks' % manifest.get('algo'))
     if manifest.get('env_id') != cfg['env_id']:
@@ -332,22 +335,25 @@ def init_networks(path, agent, cfg):
         refuse('its actor reads %d inputs (%d past commands), this run %d (%d past commands)' % (
             tensors['actor.net.0.weight'].shape[1], had, obs_dim, wants))
     if had < wants:
-        tensors = widen_for_history(tensors, act_dim, had, wants)
+        past_observations = seen * ((obs_dim - wants * act_dim) // (1 + seen))   # they follow the commands
+        tensors = widen_for_history(tensors, act_dim, had, wants, past_observations)
     agent.load_tensors(tensors, 'init_from %s' % path)
     return manifest
 
 
-def widen_for_history(tensors, act_dim, had, wants):
+def widen_for_history(tensors, act_dim, had, wants, after=0):
     """Networks that read `had` past commands, given inputs for `wants` (policies/action_history.py lays the
-    older ones last): zero weights on the new inputs, so the widened networks compute what the source did
-    until training gives those inputs a use (the network surgery that lets a trained policy take a new input)."""
+    older ones last, followed by `after` values of past observations): zero weights on the new inputs, so the
+    widened networks compute what the source did until training gives those inputs a use (the network surgery
+    that lets a trained policy take a new input)."""
     extra = (wants - had) * act_dim
     out = dict(tensors)
     for name, w in tensors.items():
         if not name.endswith('.net.0.weight'):
             continue
-        # the actor's input ends with its oldest command; a critic's is followed by the action it scores
-        at = w.shape[1] - (act_dim if name.startswith('critic') else 0)
+        # the actor's input ends with its oldest command (then the past observations); a critic's is followed
+        # by the action it scores
+        at = w.shape[1] - after - (act_dim if name.startswith('critic') else 0)
         out[name] = torch.cat([w[:, :at], w.new_zeros(w.shape[0], extra), w[:, at:]], dim=1)
     return out
 
@@ -414,7 +420,8 @@ def train(cfg, on_step=None):
 
     def evaluate_and_keep_best():
         nonlocal best_mean
-        served = with_memory(DeterministicActor(agent.actor, spec['action_spec']), steps=cfg['action_history'])
+        served = with_memory(DeterministicActor(agent.actor, spec['action_spec']), steps=cfg['action_history'],
+                             observations=cfg['observation_history'])
         rets = evaluate(served, eval_env, cfg['eval_episodes'], seed=seed + 10_000)
         result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
         logger.evaluation(step, result['mean'], result['std'], rets)

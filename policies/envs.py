@@ -17,22 +17,28 @@ class ContinuousControlOptions(RunOptions):
                              '(policies/randomization.py); each key null (off), a number or [lo, hi] per episode')
     action_history: int = option(0, 'the actor also reads its last k commanded actions (policies/action_history.py;'
                                  ' 0: the env observation alone)')
+    observation_history: int = option(0, 'the actor also reads its last m observations, after its last actions (a '
+                                      'varying delay shows in them; policies/action_history.py)')
 
 
 def make_training_env(cfg):
     """The training env of a ContinuousControlOptions config (a dataclass or its dict): randomised, and
-    extended by the action history, outermost, so it records the agent's commands before any delay."""
+    extended by the action and observation history, outermost, so it records the agent's commands before any
+    delay."""
     get = cfg.get if isinstance(cfg, dict) else lambda k: getattr(cfg, k)
-    steps = get('action_history') or 0
-    if steps < 0:
-        raise ConfigError('action_history counts control steps: 0 or more, not %r' % steps)
-    return make_env(get('env_id'), get('env_kwargs'), randomize=get('randomize'), action_history=steps)
+    counts = {}
+    for key in ('action_history', 'observation_history'):
+        counts[key] = get(key) or 0
+        if isinstance(counts[key], bool) or not isinstance(counts[key], int) or counts[key] < 0:
+            raise ConfigError('%s counts control steps: 0 or more, not %r' % (key, counts[key]))
+    return make_env(get('env_id'), get('env_kwargs'), randomize=get('randomize'), **counts)
 
 
-def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None, action_history=0):
+def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None, action_history=0, observation_history=0):
     """`randomize`: the training config's domain randomisation mapping (policies/randomization.py); give it
-    for training envs only, never for an evaluation env. `action_history`: k > 0 extends the observation by
-    the last k actions (training envs; served actors keep that record themselves)."""
+    for training envs only, never for an evaluation env. `action_history` / `observation_history`: k / m > 0
+    extend the observation by the last k actions and the last m observations (training envs; served actors
+    keep that record themselves)."""
     kwargs = dict(env_kwargs or {})
     if render_mode:
         kwargs['render_mode'] = render_mode
@@ -42,34 +48,41 @@ def make_env(env_id, env_kwargs=None, render_mode=None, randomize=None, action_h
     if randomize:
         from policies.randomization import randomize as randomized
         env = randomized(env, randomize)
-    if action_history:
-        env = ActionHistoryObservation(env, action_history)
+    if action_history or observation_history:
+        env = MemoryObservation(env, action_history, observation_history)
     return env
 
 
-class ActionHistoryObservation(gym.Wrapper):
-    """Training env: observations extended by the last k actions given to `step` (the agent's commands)."""
+class MemoryObservation(gym.Wrapper):
+    """Training env: observations extended by the last k actions given to `step` (the agent's commands) and
+    the last m observations returned (policies/action_history.py lays them out)."""
 
-    def __init__(self, env, steps):
+    def __init__(self, env, steps, observations=0):
         super().__init__(env)
         a, o = env.action_space, env.observation_space
         if not isinstance(a, gym.spaces.Box) or not isinstance(o, gym.spaces.Box):
-            raise ValueError('action_history needs Box observation and action spaces, not %s / %s' % (o, a))
-        self.history = History(steps, a.low, a.high)
-        n = self.history.values.size
+            raise ValueError('action_history / observation_history need Box observation and action spaces, not '
+                             '%s / %s' % (o, a))
+        low, high = o.low.reshape(-1).astype(np.float64), o.high.reshape(-1).astype(np.float64)
+        self.history = History(steps, a.low, a.high, observations, low.size)
         self.observation_space = gym.spaces.Box(
-            np.concatenate([o.low.reshape(-1).astype(np.float64), -np.ones(n)]),
-            np.concatenate([o.high.reshape(-1).astype(np.float64), np.ones(n)]), dtype=np.float64)
+            np.concatenate([low, -np.ones(self.history.n_actions)] + [low] * observations),
+            np.concatenate([high, np.ones(self.history.n_actions)] + [high] * observations), dtype=np.float64)
+
+    def _shown(self, obs):
+        inputs = self.history.extend(obs)
+        self.history.observe(obs)
+        return inputs
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.history.reset()
-        return self.history.extend(obs), info
+        return self._shown(obs), info
 
     def step(self, action):
         self.history.push(action)
         obs, rew, terminated, truncated, info = self.env.step(action)
-        return self.history.extend(obs), rew, terminated, truncated, info
+        return self._shown(obs), rew, terminated, truncated, info
 
 
 def follow_with_track_camera(env):
@@ -99,8 +112,9 @@ def generic_spec(env):
 
 def env_spec_for(env_id, env_kwargs, env):
     """The observation/action spec written into manifests: sim_bridge's joint-level one for MuJoCo envs. The
-    env's own observation: an action history a training env appends is the actor's (manifest action_history)."""
-    while isinstance(env, ActionHistoryObservation):
+    env's own observation: the history a training env appends is the actor's (manifest action_history,
+    observation_history)."""
+    while isinstance(env, MemoryObservation):
         env = env.env
     if not hasattr(env.unwrapped, 'model') or not hasattr(env.unwrapped, 'data'):
         return generic_spec(env)

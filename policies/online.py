@@ -122,10 +122,10 @@ class OnlineLearner:
     """Replay + DDPG/TD3 agent + accounting. Not thread-safe: one thread calls insert/update/persist."""
 
     def __init__(self, cfg, utd=None):
-        if cfg.get('action_history'):
-            raise ConfigError("action_history: %r: transitions from topics carry the observation alone, not the "
-                              "actor's last actions; train such an actor offline (detctl train)"
-                              % cfg['action_history'])
+        for key, what in (('action_history', "actor's last actions"), ('observation_history', 'past observations')):
+            if cfg.get(key):
+                raise ConfigError('%s: %r: transitions from topics carry the observation alone, not the %s; train '
+                                  'such an actor offline (detctl train)' % (key, cfg[key], what))
         if cfg.get('init_from'):
             raise ConfigError('init_from: %r: a learner fed from topics starts from a checkpoint with --resume (its '
                               'own run); init_from is for detctl train on an env' % cfg['init_from'])

@@ -388,7 +388,7 @@ def train(cfg, on_step=None):
     def evaluate_and_keep_best():
         nonlocal best_mean
         rets = evaluate(with_memory(DeterministicActor(agent.served_policy(), spec['action_spec']),
-                                    steps=hp.action_history), eval_env,
+                                    steps=hp.action_history, observations=hp.observation_history), eval_env,
                         hp.eval_episodes, seed=hp.seed + 10_000)
         result = {'mean': float(np.mean(rets)), 'std': float(np.std(rets)), 'episodes': len(rets), 'step': step}
         logger.evaluation(step, result['mean'], result['std'], rets)

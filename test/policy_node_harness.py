@@ -4,6 +4,7 @@ Nothing here mocks ROS: the probe is an rclpy node on the test session's DDS dom
 talks to `policy_node` / `sim_bridge` processes over loopback topics and the standard lifecycle and
 parameter services.
 """
+import hashlib
 import os
 import subprocess
 import time
@@ -44,7 +45,8 @@ def train_checkpoint(env_id, run_dir, steps=300, extra=(), algo='td3'):
 
 def ckpt_for(tmp_path_factory, env_id, seed=0, extra=(), algo='td3'):
     """One training per checkpoint and pytest session (the directory is reused across tests and modules)."""
-    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-%s-s%d-%d' % (algo, env_id, seed, len(extra)))
+    tag = hashlib.sha256(repr(tuple(extra)).encode()).hexdigest()[:8] if extra else '0'
+    run = tmp_path_factory.getbasetemp() / ('ckpt-%s-%s-s%d-%s' % (algo, env_id, seed, tag))
     return train_checkpoint(env_id, str(run), extra=('--seed', str(seed), *extra), algo=algo)
 
 

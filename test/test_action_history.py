@@ -1,13 +1,15 @@
-"""An actor that reads its last k actions (config `action_history`): the training env's observation layout, the
-served actor's own record of its outputs (the same input bytes from the same commands), its reset at episode
-starts, the refusals (exploring, learning from topics), and episodes over topics equal to `detctl eval`'s."""
+"""An actor that reads its last k actions and last m observations (config `action_history`,
+`observation_history`): the training env's observation layout, the served actor's own record of its outputs and
+inputs (the same input bytes from the same commands), its reset at episode starts, the refusals (exploring,
+learning from topics), and episodes over topics equal to `detctl eval`'s."""
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
-from policies.action_history import History, RememberingActor, history_steps, normalise, with_memory
-from policies.envs import ActionHistoryObservation, env_spec_for, make_env
+from policies.action_history import (History, RememberingActor, history_steps, normalise, observation_steps,
+                                     with_memory)
+from policies.envs import MemoryObservation, env_spec_for, make_env
 
 torch.set_num_threads(1)
 
@@ -27,9 +29,50 @@ def test_history_is_newest_first_normalised_and_clipped():
             History(bad, [-1.0], [1.0])
 
 
+def test_observation_record_follows_the_commands_newest_first():
+    h = History(1, low=[-1.0], high=[1.0], observations=2, obs_dim=2)
+    assert h.values.size == 1 + 4
+    h.observe([1.0, 2.0])
+    h.push([0.5])
+    h.observe([3.0, 4.0])
+    np.testing.assert_array_equal(h.extend([9.0, 9.0]), [9.0, 9.0, 0.5, 3.0, 4.0, 1.0, 2.0])
+    seen_only = History(0, low=[-1.0], high=[1.0], observations=1, obs_dim=2)
+    seen_only.push([1.0])                      # reads no commands: nothing to record
+    seen_only.observe([5.0, 6.0])
+    np.testing.assert_array_equal(seen_only.values, [5.0, 6.0])
+    # a hot reload continues what both records hold
+    longer = History(2, low=[-1.0], high=[1.0], observations=3, obs_dim=2)
+    longer.continue_from(h)
+    np.testing.assert_array_equal(longer.values, [0.5, 0.0, 3.0, 4.0, 1.0, 2.0, 0.0, 0.0])
+    other_size = History(1, low=[-1.0], high=[1.0], observations=1, obs_dim=3)
+    other_size.continue_from(h)
+    np.testing.assert_array_equal(other_size.values, [0.5, 0.0, 0.0, 0.0])
+    for bad in ({'observations': -1, 'obs_dim': 2}, {'observations': 1, 'obs_dim': 0}):
+        with pytest.raises(ValueError, match='observation_history'):
+            History(1, [-1.0], [1.0], **bad)
+    with pytest.raises(ValueError, match='at least one'):
+        History(0, [-1.0], [1.0], observations=0, obs_dim=2)
+
+
+def test_training_env_shows_the_last_observations_after_the_commands():
+    env = make_env('Hopper-v5', randomize={'action_delay': 1}, action_history=1, observation_history=2)
+    assert isinstance(env, MemoryObservation) and env.observation_space.shape == (11 + 3 + 22,)
+    o0, _ = env.reset(seed=0)
+    np.testing.assert_array_equal(o0[11:], np.zeros(25))
+    a = np.array([0.5, -0.25, 1.0])
+    o1, *_ = env.step(a)
+    np.testing.assert_array_equal(o1[11:14], a)
+    np.testing.assert_array_equal(o1[14:], np.concatenate([o0[:11], np.zeros(11)]))
+    o2, *_ = env.step(a)
+    np.testing.assert_array_equal(o2[14:], np.concatenate([o1[:11], o0[:11]]))
+    o0, _ = env.reset(seed=1)
+    np.testing.assert_array_equal(o0[11:], np.zeros(25))
+    assert env_spec_for('Hopper-v5', {}, env)['observation_spec']['dim'] == 11
+
+
 def test_training_env_records_commands_before_the_simulated_delay():
     env = make_env('Hopper-v5', randomize={'action_delay': 1}, action_history=2)
-    assert isinstance(env, ActionHistoryObservation) and env.observation_space.shape == (17,)
+    assert isinstance(env, MemoryObservation) and env.observation_space.shape == (17,)
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs[11:], np.zeros(6))
     a1, a2 = np.array([0.5, -0.25, 1.0]), np.array([-1.0, 0.0, 0.125])
@@ -51,18 +94,21 @@ def _actor(obs_dim, act_dim, low, high):
     return DeterministicActor(net, {'low': list(low), 'high': list(high)})
 
 
-@pytest.mark.parametrize('env_id', ['Hopper-v5', 'InvertedPendulum-v5'])   # actions in [-1, 1] / [-3, 3]
-def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs(env_id):
+@pytest.mark.parametrize('env_id,steps,observations', [('Hopper-v5', 2, 0), ('InvertedPendulum-v5', 2, 0),
+                                                        ('Hopper-v5', 1, 2), ('InvertedPendulum-v5', 0, 1)])
+def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs(env_id, steps, observations):
     """A RememberingActor on the plain env gives, command for command, the bytes the bare network gives on the
-    training env's extended observation; reset() starts each episode from no commands."""
+    training env's extended observation; reset() starts each episode from no commands and no observations.
+    (Actions in [-1, 1] on Hopper, [-3, 3] on InvertedPendulum.)"""
     space = gym.make(env_id)
     obs_dim, act_dim = space.observation_space.shape[0], space.action_space.shape[0]
     low, high = space.action_space.low.astype(np.float64), space.action_space.high.astype(np.float64)
-    bare = _actor(obs_dim + 2 * act_dim, act_dim, low, high)
-    served = with_memory(bare, steps=2)
+    bare = _actor(obs_dim * (1 + observations) + steps * act_dim, act_dim, low, high)
+    served = with_memory(bare, steps=steps, observations=observations)
     assert isinstance(served, RememberingActor) and served.obs_dim == obs_dim
     for seed in (0, 1):   # two episodes: the second must not see the first one's commands
-        plain, extended = gym.make(env_id), make_env(env_id, action_history=2)
+        plain = gym.make(env_id)
+        extended = make_env(env_id, action_history=steps, observation_history=observations)
         o1, _ = plain.reset(seed=seed)
         o2, _ = extended.reset(seed=seed)
         served.reset()
@@ -75,7 +121,7 @@ def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs(env_i
                 assert t1 and t2
                 break
     with pytest.raises(ValueError, match='remembered actions'):
-        served.act(np.zeros(obs_dim + 2 * act_dim))
+        served.act(np.zeros(obs_dim + 1))
 
 
 def _remembering_hopper(seed=0, steps=2):
@@ -138,9 +184,12 @@ def test_a_summary_is_taken_before_a_state_that_arrived_with_it():
 
 def test_manifest_steps_are_checked():
     assert history_steps({}) == 0 and history_steps({'action_history': 2}) == 2
+    assert observation_steps({}) == 0 and observation_steps({'observation_history': 1}) == 1
     for bad in (-1, 1.5, 'two', True):
         with pytest.raises(ValueError, match='action_history'):
             history_steps({'action_history': bad})
+        with pytest.raises(ValueError, match='observation_history'):
+            observation_steps({'observation_history': bad})
 
 
 def test_servable_dims_and_refusals():
@@ -157,23 +206,33 @@ def test_servable_dims_and_refusals():
     assert 'actor obs_dim 11 != observation_spec dim 11 + 6 remembered' in ' '.join(checkpoint_problems(
         {**remembering, 'networks': {'actor': {'obs_dim': 11, 'act_dim': 3}}}))
     assert 'action_history' in ' '.join(checkpoint_problems({**remembering, 'action_history': 'x'}))
+    seeing = {**remembering, 'observation_history': 1, 'networks': {'actor': {'obs_dim': 28, 'act_dim': 3}}}
+    assert checkpoint_problems(seeing) == []
+    assert '+ 17 remembered values' in ' '.join(checkpoint_problems(
+        {**seeing, 'networks': {'actor': {'obs_dim': 17, 'act_dim': 3}}}))
     actor = with_memory(_actor(17, 3, np.full(3, -1.0), np.full(3, 1.0)), remembering)
     actor.manifest = remembering
     with pytest.raises(ValueError, match='deterministically only'):
         Served(actor, 'x', explore=object())
     with pytest.raises(ConfigError, match='train such an actor offline'):
         OnlineLearner({'action_history': 1, 'threads': 1})
+    with pytest.raises(ConfigError, match='observation_history.*train such an actor offline'):
+        OnlineLearner({'observation_history': 1, 'threads': 1})
 
 
-def test_episodes_over_topics_equal_detctl_eval(tmp_path_factory, tmp_path):
-    """Lockstep, three episodes of a briefly trained actor that reads its last two actions: each return and
-    length is `detctl eval`'s for the episode's seed, bit for bit (policy_node resets the record at each
-    `episodes` summary)."""
+@pytest.mark.parametrize('memory', [('action_history=2',), ('action_history=1', 'observation_history=1')])
+def test_episodes_over_topics_equal_detctl_eval(tmp_path_factory, tmp_path, memory):
+    """Lockstep, three episodes of a briefly trained actor that reads its last two actions (or its last action
+    and its last observation): each return and length is `detctl eval`'s for the episode's seed, bit for bit
+    (policy_node resets the record at each `episodes` summary)."""
     from policy_node_harness import ckpt_for
     from test_policy_node_lockstep import detctl_eval, run_lockstep
-    ckpt = ckpt_for(tmp_path_factory, 'Hopper-v5', extra=('--set', 'action_history=2'))
+    ckpt = ckpt_for(tmp_path_factory, 'Hopper-v5', extra=sum((('--set', m) for m in memory), ()))
     from policies.checkpoint import load_manifest
-    assert load_manifest(ckpt)['action_history'] == 2
+    manifest = load_manifest(ckpt)
+    for m in memory:
+        key, n = m.split('=')
+        assert manifest[key] == int(n)
     policy, bridge, probe = run_lockstep(ckpt, 'Hopper-v5', 5, str(tmp_path))
     try:
         assert probe.spin_until(lambda: len(probe.episodes) >= 3 or not bridge.alive(), 120), \

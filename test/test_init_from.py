@@ -41,7 +41,8 @@ def test_a_run_started_from_a_checkpoint_acts_with_its_networks_and_nothing_else
 
 
 def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
-    """An actor-only checkpoint, another critic count, another env, a missing path, more past commands."""
+    """An actor-only checkpoint, another critic count, another env, a missing path, another count of past
+    observations, more past commands."""
     tmp = str(tmp_path)
     source = ddpg.train(_cfg(tmp, 'source', 400))
     best = os.path.join(tmp, 'source', 'best')
@@ -56,6 +57,8 @@ def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
         ddpg.train(other_env)
     with pytest.raises(CheckpointError, match='init_from .*absent.* does not exist'):
         ddpg.train(_cfg(tmp, 'f', 300, init_from=os.path.join(tmp, 'absent')))
+    with pytest.raises(CheckpointError, match='reads 0 past observations, this run 1'):
+        ddpg.train(_cfg(tmp, 'g', 300, init_from=source, observation_history=1))
     with pytest.raises(CheckpointError, match='reads 1 past commands, this run only 0'):
         ddpg.train(_cfg(tmp, 'c', 300, init_from=ddpg.train(_cfg(tmp, 'remembering', 300, action_history=1))))
 
@@ -82,6 +85,17 @@ def test_a_source_reading_fewer_past_commands_is_widened_with_zero_weights_and_a
     past = torch.rand(64, 2) * 2 - 1
     with torch.inference_mode():
         torch.testing.assert_close(new(torch.cat([x, past], dim=1)), old(x), rtol=0, atol=1e-6)
+
+
+def test_widening_puts_the_new_commands_before_the_past_observations():
+    """Actor input [obs 2, a(t-1) 1, o(t-1) 2] -> [obs 2, a(t-1), a(t-2), o(t-1) 2]; a critic's scored action
+    stays last."""
+    actor = torch.arange(5.0).repeat(3, 1)
+    critic = torch.arange(6.0).repeat(3, 1)
+    out = ddpg.widen_for_history({'actor.net.0.weight': actor, 'critic1.net.0.weight': critic},
+                                 act_dim=1, had=1, wants=2, after=2)
+    torch.testing.assert_close(out['actor.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4.]))
+    torch.testing.assert_close(out['critic1.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4., 5.]))
 
 
 def test_a_learner_fed_from_topics_refuses_init_from():
