@@ -336,15 +336,21 @@ class Served:
         if self.remembers:
             self.actor.reset()
 
-    def remember_sent(self, effort):
-        """A command the actor did not produce (a fallback) went out: it is one of the last commands too."""
+    def remember_sent(self, effort, observed=False):
+        """A command the actor did not produce (a fallback) went out: it is one of the last commands too.
+        `observed`: the actor was shown this step's observation (it recorded it) and gave no usable output;
+        else the step's observation was unusable and the newest one is held for it."""
         if self.remembers:
             self.actor.history.push(self.efforts.amap.effort_to_ctrl(effort))
+            if not observed:
+                self.actor.history.hold()
 
     def continue_memory(self, previous):
-        """Hot reload: the commands `previous` sent (and the states it saw) are still the last ones."""
+        """Hot reload: the commands `previous` sent (and the states it saw, where both read the same
+        observation layout) are still the last ones."""
         if self.remembers and previous.remembers:
-            self.actor.history.continue_from(previous.actor.history)
+            same_layout = previous.manifest.get('observation_spec') == self.manifest.get('observation_spec')
+            self.actor.history.continue_from(previous.actor.history, observations=same_layout)
 
     def action(self, obs):
         if self.explore is not None and self.explore.warming_up():
@@ -564,7 +570,8 @@ class PolicyCore:
         self.sent = (stamp_ns, d.effort)
         if d.effort is not None and d.action is None:
             self._begin(stamp_ns)
-            self.served.remember_sent(d.effort)   # a fallback: what the actor will read as its last command
+            # a fallback: what the actor will read as its last command
+            self.served.remember_sent(d.effort, observed=d.reason == 'actor_non_finite')
         return d
 
     def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None, bad=None):
@@ -643,7 +650,7 @@ class PolicyCore:
 
     def reset_inputs(self):
         """Forget stamps/odometry (on deactivate/cleanup: a restarted sim may begin at time 0 again) and the
-        actor's record of its last actions."""
+        actor's record of its last actions and observations."""
         self.served.reset_memory()
         self.episode_ended_at = None
         self.gate.reset()

@@ -70,17 +70,24 @@ class History:
         seen[self.obs_dim:] = seen[:-self.obs_dim].copy()
         seen[:self.obs_dim] = np.asarray(obs, dtype=np.float64).reshape(-1)
 
-    def continue_from(self, other):
+    def hold(self):
+        """A step the actor was shown nothing usable for (a fallback command went out): the newest observation
+        is recorded again, so the record keeps one entry per control step, as in training."""
+        if self.observations:
+            self.observe(self.values[self.n_actions:self.n_actions + self.obs_dim].copy())
+
+    def continue_from(self, other, observations=True):
         """Take over another record of the same commands and observations (a reloaded actor keeps what was
         already sent and seen): as many of its newest entries of each as both hold; no commands where the
-        action bounds differ, no observations where their sizes differ."""
+        action bounds differ, no observations where their sizes differ or `observations` is false (another
+        layout); what `other` does not hold starts at zero, as at an episode start."""
         theirs = other.values.copy()
         self.values[:] = 0.0
         if other.act_dim == self.act_dim and np.array_equal(other.low, self.low) \
                 and np.array_equal(other.high, self.high):
             n = min(self.n_actions, other.n_actions)
             self.values[:n] = theirs[:n]
-        if other.obs_dim == self.obs_dim:
+        if observations and other.obs_dim == self.obs_dim:
             n = min(self.values.size - self.n_actions, theirs.size - other.n_actions)
             self.values[self.n_actions:self.n_actions + n] = theirs[other.n_actions:other.n_actions + n]
 

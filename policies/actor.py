@@ -128,7 +128,7 @@ class DeterministicActor:
 
 def load_actor(path):
     """The checkpoint's actor as every consumer serves it: the network's forward, plus its record of its own
-    last actions where the manifest says it reads them (policies.action_history; call `reset()` at each
+    last actions and observations where the manifest says it reads them (policies.action_history; call `reset()` at each
     episode start then). DeterministicActor.from_checkpoint is the bare network forward."""
     from policies.action_history import with_memory
     return with_memory(DeterministicActor.from_checkpoint(path))

@@ -77,7 +77,8 @@ class DDPGConfig(ContinuousControlOptions):
         None, "checkpoint whose actor, critics and targets a new run starts from (fine-tuning, e.g. a nominal "
               "actor under randomize): fresh optimisers and replay, step 0, its first learning_starts steps "
               "acted by that actor with exploration noise; a source reading fewer past commands (action_history) "
-              "gets zero weights on the new inputs; ignored on --resume")
+              "gets zero weights on the new inputs; it must read as many past observations "
+              "(observation_history); ignored on --resume")
 
 
 CONFIG = DDPGConfig
@@ -373,7 +374,7 @@ def train(cfg, on_step=None):
     set_training_threads(cfg['threads'])
     seed = int(cfg['seed'])
     run_dir = cfg['run_dir']
-    env = make_training_env(cfg)  # randomised, with the action history: the training env only
+    env = make_training_env(cfg)  # randomised, with the action / observation history: the training env only
     eval_env = make_env(cfg['env_id'], cfg['env_kwargs'])
     spec = env_spec_for(cfg['env_id'], cfg['env_kwargs'], env)
     obs_dim = int(np.prod(env.observation_space.shape))

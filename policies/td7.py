@@ -355,7 +355,7 @@ def train(cfg, on_step=None):
     if given, is called after every env step (benchmarks time the loop with it)."""
     hp = check_config(TD7Config, cfg)
     set_training_threads(hp.threads)
-    env = make_training_env(hp)   # randomised, with the action history: the training env only
+    env = make_training_env(hp)   # randomised, with the action / observation history: the training env only
     eval_env = make_env(hp.env_id, hp.env_kwargs)
     spec = env_spec_for(hp.env_id, hp.env_kwargs, env)
     obs_dim = int(np.prod(env.observation_space.shape))

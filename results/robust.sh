@@ -17,11 +17,14 @@
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
+#   HalfCheetah-v5-seeing: the same, and the actor also reads its last observation (observation_history 1),
+#                   which shows whether the last step was driven by a(t-1) or a(t-2): one change, measured
+#                   against the HalfCheetah-v5 run
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
-Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide or HalfCheetah-v5"
+Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, HalfCheetah-v5 or HalfCheetah-v5-seeing"
 ROOT=${RUNS_ROOT:-runs/results}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
@@ -44,5 +47,8 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
+  HalfCheetah-v5-seeing) RUN_NAME=td7-dr-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
+               --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 \
+               --set observation_history=1 ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac

@@ -124,15 +124,17 @@ def test_served_actor_builds_the_training_envs_inputs_from_its_own_outputs(env_i
         served.act(np.zeros(obs_dim + 1))
 
 
-def _remembering_hopper(seed=0, steps=2):
+def _remembering_hopper(seed=0, steps=2, observations=0):
     from policies.networks import Actor, actor_spec
     from sim_bridge import spec as S
     sp = S.env_spec('Hopper-v5', {})
     act = sp['action_spec']
     torch.manual_seed(seed)
-    net = Actor(11 + steps * 3, 3, (64, 64), act['low'], act['high'])
+    n_in = 11 * (1 + observations) + steps * 3
+    net = Actor(n_in, 3, (64, 64), act['low'], act['high'])
     manifest = {'env_id': 'Hopper-v5', 'env_kwargs': {}, 'algo': 'td3', **sp, 'action_history': steps,
-                'networks': {'actor': actor_spec(11 + steps * 3, 3, (64, 64), act['low'], act['high'])},
+                'observation_history': observations,
+                'networks': {'actor': actor_spec(n_in, 3, (64, 64), act['low'], act['high'])},
                 'weights_sha256': 'test%d' % seed, 'env_steps': 0}
     from policies.actor import DeterministicActor
     return with_memory(DeterministicActor(net, act, manifest))
@@ -169,6 +171,34 @@ def test_policy_core_record_episode_end_fallbacks_and_hot_reload():
     np.testing.assert_array_equal(record(), np.concatenate([np.zeros(3), d3.action]))
     core.reset_inputs()                # deactivation
     np.testing.assert_array_equal(record(), np.zeros(6))
+
+
+def test_policy_core_holds_the_newest_observation_for_a_fallback_step():
+    """An actor reading its last command and last two observations: a state the actor is not shown (NaN in a
+    joint it reads) records the fallback command and the newest observation again, one entry per step as in
+    training; a state it is shown is recorded as it was built."""
+    from detctl_ros.policy_logic import PolicyCore, Served
+    from test_policy_node_logic import ros_view
+    SEC = 1_000_000_000
+    core = PolicyCore(Served(_remembering_hopper(steps=1, observations=2), 'a'))
+    env = gym.make('Hopper-v5')
+    env.reset(seed=0)
+    names, pos, vel, _ = ros_view(env)
+    record = lambda: core.served.actor.history.values.copy()
+    d1 = core.on_joint_state(1 * SEC, names, pos, vel)
+    np.testing.assert_array_equal(record(), np.concatenate([d1.action, d1.obs, np.zeros(11)]))
+    bad = pos.copy()
+    bad[3] = np.nan
+    d2 = core.on_joint_state(2 * SEC, names, bad, vel)
+    assert d2.reason == 'non_finite'
+    np.testing.assert_array_equal(record(), np.concatenate([np.zeros(3), d1.obs, d1.obs]))
+    d3 = core.on_joint_state(3 * SEC, names, pos, vel)
+    np.testing.assert_array_equal(record(), np.concatenate([d3.action, d3.obs, d1.obs]))
+    # a hot reload to an actor of the same layout keeps both; core.reset_inputs() clears both
+    core.swap(Served(_remembering_hopper(seed=1, steps=1, observations=2), 'b'))
+    np.testing.assert_array_equal(record(), np.concatenate([d3.action, d3.obs, d1.obs]))
+    core.reset_inputs()
+    np.testing.assert_array_equal(record(), np.zeros(3 + 22))
 
 
 def test_a_summary_is_taken_before_a_state_that_arrived_with_it():
