@@ -9,8 +9,8 @@ checkpoint_every: 10000
 checkpoint_reset_weight: 0.9
 checkpoint_switch_updates: 750000
 command: /work/main/.venv/bin/detctl train --algo td7 --seed 0 --run-dir /root/detctl-runs/Humanoid-v5/td7-s0
-  --no-progress --set checkpoint_every=10000 --set total_steps=300000 --set threads=1
-  --env Humanoid-v5
+  --no-progress --set checkpoint_every=10000 --set total_steps=300000 --set threads=2
+  --resume /root/detctl-runs/Humanoid-v5/td7-s0/checkpoints/latest
 critic_hidden: 256
 critic_lr: 0.0003
 enc_hidden: 256
@@ -37,7 +37,7 @@ randomize:
   friction_scale: null
   mass_scale: null
   obs_noise: null
-resume: null
+resume: /root/detctl-runs/Humanoid-v5/td7-s0/checkpoints/latest
 run_dir: /root/detctl-runs/Humanoid-v5/td7-s0
 sale: true
 save_replay: true
@@ -46,7 +46,7 @@ target_noise: 0.2
 target_noise_clip: 0.5
 target_update_every: 250
 tensorboard: true
-threads: 1
+threads: 2
 total_steps: 300000
 value_clipping: true
 zs_dim: 256
