@@ -95,6 +95,12 @@ class History:
         """The actor's input: the observation (flattened) followed by the record."""
         return np.concatenate([np.asarray(obs, dtype=np.float64).reshape(-1), self.values])
 
+    def show(self, obs):
+        """The actor's input for `obs` (`extend`), then `obs` recorded: the one order training and serving share."""
+        inputs = self.extend(obs)
+        self.observe(obs)
+        return inputs
+
 
 def _count(manifest, key):
     n = (manifest or {}).get(key) or 0
@@ -144,9 +150,7 @@ class RememberingActor:
             raise ValueError('observation has shape %s, actor expects (%d,) (plus its %d remembered actions and %d '
                              'observations)' % (np.shape(obs), self.obs_dim, self.history.steps,
                                                 self.history.observations))
-        inputs = self.history.extend(x)
-        self.history.observe(x)
-        action = self.actor.act(inputs)
+        action = self.actor.act(self.history.show(x))
         if np.isfinite(action).all():   # else the caller's fallback is the command sent (and recorded)
             self.history.push(action)
         return action

@@ -69,20 +69,15 @@ class MemoryObservation(gym.Wrapper):
             np.concatenate([low, -np.ones(self.history.n_actions)] + [low] * observations),
             np.concatenate([high, np.ones(self.history.n_actions)] + [high] * observations), dtype=np.float64)
 
-    def _shown(self, obs):
-        inputs = self.history.extend(obs)
-        self.history.observe(obs)
-        return inputs
-
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.history.reset()
-        return self._shown(obs), info
+        return self.history.show(obs), info
 
     def step(self, action):
         self.history.push(action)
         obs, rew, terminated, truncated, info = self.env.step(action)
-        return self._shown(obs), rew, terminated, truncated, info
+        return self.history.show(obs), rew, terminated, truncated, info
 
 
 def follow_with_track_camera(env):
