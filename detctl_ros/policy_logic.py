@@ -336,14 +336,10 @@ class Served:
         if self.remembers:
             self.actor.reset()
 
-    def remember_sent(self, effort, observed=False):
-        """A command the actor did not produce (a fallback) went out: it is one of the last commands too.
-        `observed`: the actor was shown this step's observation (it recorded it) and gave no usable output;
-        else the step's observation was unusable and the newest one is held for it."""
+    def remember_sent(self, effort):
+        """A command the actor did not produce (a fallback) went out: it is one of the last commands too."""
         if self.remembers:
-            self.actor.history.push(self.efforts.amap.effort_to_ctrl(effort))
-            if not observed:
-                self.actor.history.hold()
+            self.actor.history.push_fallback(self.efforts.amap.effort_to_ctrl(effort))
 
     def continue_memory(self, previous):
         """Hot reload: the commands `previous` sent (and the states it saw, where both read the same
@@ -571,7 +567,7 @@ class PolicyCore:
         if d.effort is not None and d.action is None:
             self._begin(stamp_ns)
             # a fallback: what the actor will read as its last command
-            self.served.remember_sent(d.effort, observed=d.reason == 'actor_non_finite')
+            self.served.remember_sent(d.effort)
         return d
 
     def _answer(self, stamp_ns, names, position, velocity, effort, now_ns, odom=None, extra=None, bad=None):

@@ -49,9 +49,11 @@ class History:
         self.act_dim = self.low.size
         self.n_actions = self.steps * self.act_dim   # values[:n_actions] the commands, then the observations
         self.values = np.zeros(self.n_actions + self.observations * self.obs_dim)
+        self.shown = False   # this step's observation is recorded, its command not yet
 
     def reset(self):
         self.values[:] = 0.0
+        self.shown = False
 
     def push(self, action):
         """Record a command sent (nothing to do for an actor that reads no commands)."""
@@ -61,6 +63,7 @@ class History:
         acts = self.values[:self.n_actions]
         acts[self.act_dim:] = acts[:-self.act_dim].copy()
         acts[:self.act_dim] = a
+        self.shown = False
 
     def observe(self, obs):
         """Record an observation shown to the actor (after `extend` built its input from it)."""
@@ -69,12 +72,21 @@ class History:
         seen = self.values[self.n_actions:]
         seen[self.obs_dim:] = seen[:-self.obs_dim].copy()
         seen[:self.obs_dim] = np.asarray(obs, dtype=np.float64).reshape(-1)
+        self.shown = True
 
     def hold(self):
-        """A step the actor was shown nothing usable for (a fallback command went out): the newest observation
-        is recorded again, so the record keeps one entry per control step, as in training."""
+        """A step the actor was shown nothing usable for: the newest observation is recorded again, so the
+        record keeps one entry per control step, as in training."""
         if self.observations:
             self.observe(self.values[self.n_actions:self.n_actions + self.obs_dim].copy())
+
+    def push_fallback(self, action):
+        """A command the actor did not produce went out this step (a fallback): recorded as the step's
+        command; where the actor was not shown this step's observation (the state was unusable), the newest
+        one is held for it."""
+        if not self.shown:
+            self.hold()
+        self.push(action)
 
     def continue_from(self, other, observations=True):
         """Take over another record of the same commands and observations (a reloaded actor keeps what was
@@ -90,6 +102,7 @@ class History:
         if observations and other.obs_dim == self.obs_dim:
             n = min(self.values.size - self.n_actions, theirs.size - other.n_actions)
             self.values[self.n_actions:self.n_actions + n] = theirs[other.n_actions:other.n_actions + n]
+        self.shown = False
 
     def extend(self, obs):
         """The actor's input: the observation (flattened) followed by the record."""

@@ -54,6 +54,34 @@ def test_observation_record_follows_the_commands_newest_first():
         History(0, [-1.0], [1.0], observations=0, obs_dim=2)
 
 
+def test_a_fallback_command_keeps_one_observation_entry_per_step():
+    """A fallback after the actor was shown the step's observation (its output was unusable) records only the
+    command; a fallback for a step it was not shown holds the newest observation for it."""
+    class NaNActor:
+        obs_dim = 2 + 1 + 4
+        answer = np.array([0.5])
+
+        def act(self, x):
+            return self.answer
+    actor = RememberingActor(NaNActor(), 1, [-1.0], [1.0], observations=2)
+    actor.act(np.array([1.0, 2.0]))                       # shown, answered: both recorded
+    np.testing.assert_array_equal(actor.history.values, [0.5, 1.0, 2.0, 0.0, 0.0])
+    actor.actor.answer = np.array([np.nan])
+    actor.act(np.array([3.0, 4.0]))                       # shown, no usable answer
+    actor.history.push_fallback([0.0])
+    np.testing.assert_array_equal(actor.history.values, [0.0, 3.0, 4.0, 1.0, 2.0])
+    actor.history.push_fallback([-1.0])                   # not shown (a bad state): the newest is held
+    np.testing.assert_array_equal(actor.history.values, [-1.0, 3.0, 4.0, 3.0, 4.0])
+    actor.actor.answer = np.array([0.25])
+    assert actor.act(np.array([5.0, 6.0]))[0] == 0.25
+    np.testing.assert_array_equal(actor.history.values, [0.25, 5.0, 6.0, 3.0, 4.0])
+    held = History(1, [-1.0], [1.0], observations=2, obs_dim=1)
+    held.observe([7.0])
+    held.push([0.0])
+    held.push_fallback([0.0])
+    np.testing.assert_array_equal(held.values, [0.0, 7.0, 7.0])
+
+
 def test_training_env_shows_the_last_observations_after_the_commands():
     env = make_env('Hopper-v5', randomize={'action_delay': 1}, action_history=1, observation_history=2)
     assert isinstance(env, MemoryObservation) and env.observation_space.shape == (11 + 3 + 22,)
