@@ -28,3 +28,11 @@ plot figure4_halfcheetah_weight_decay.png "Figure 4: critic weight decay on Half
   HalfCheetah-v5 ddpg-seed-wd0.0002-s0 ddpg-seed-wd0.001-s0 ddpg-seed-delayed-smooth-s0
 plot section5_hopper_a3c.png "Section 5: A3C vs DDPG / TD3 on Hopper-v5" \
   Hopper-v5 a3c-s0 ddpg-seed-C50-s0 td3-s0
+# TD7's ablation on HalfCheetah-v5 (results/td7.sh): TD7 and TD7 without one component each; results/curves.sh
+# copies those runs' logs into results/curves/data
+td7=()
+for r in td7-s0 td7-nosale-s0 td7-nolap-s0 td7-nockpt-s0 td7-noclip-s0; do
+  [ -f "results/curves/data/HalfCheetah-v5/$r/evals.csv" ] && td7+=("results/curves/data/HalfCheetah-v5/$r")
+done
+[ ${#td7[@]} -lt 2 ] || .venv/bin/detctl plot "${td7[@]}" --out results/ablations/td7_halfcheetah.png \
+  --title "TD7 on HalfCheetah-v5, and without SALE / LAP / policy checkpoints / value clipping"
