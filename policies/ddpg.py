@@ -76,9 +76,8 @@ class DDPGConfig(ContinuousControlOptions):
     init_from: typing.Optional[str] = option(
         None, "checkpoint whose actor, critics and targets a new run starts from (fine-tuning, e.g. a nominal "
               "actor under randomize): fresh optimisers and replay, step 0, its first learning_starts steps "
-              "acted by that actor with exploration noise; a source reading fewer past commands (action_history) "
-              "gets zero weights on the new inputs; it must read as many past observations "
-              "(observation_history); ignored on --resume")
+              "acted by that actor with exploration noise; a source reading fewer past commands or observations "
+              "(action_history, observation_history) gets zero weights on the new inputs; ignored on --resume")
 
 
 CONFIG = DDPGConfig
@@ -306,8 +305,8 @@ def init_networks(path, agent, cfg):
     """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
     optimisers, counters and replay stay fresh. The checkpoint must be a ddpg / td3 one of the same env with
     the same critic count (twin_critics), hold the critics (a periodic, stopped or final checkpoint, not an
-    actor-only `best` or shipped actor), read at most the run's action_history and as many past observations
-    (observation_history), and match its sizes and hidden widths."""
+    actor-only `best` or shipped actor), read at most the run's action_history and observation_history, and
+    match its sizes and hidden widths."""
     def refuse(why):
         raise ckpt.CheckpointError('init_from %s: %s' % (path, why))
     try:
@@ -315,9 +314,6 @@ def init_networks(path, agent, cfg):
         had, seen = history_steps(manifest), observation_steps(manifest)
     except (ckpt.CheckpointError, ValueError) as e:
         refuse(str(e))
-    if seen != int(cfg['observation_history']):
-        refuse('reads %d past observations, this run %d (observation_history): starting from a network needs '
-               'the same count' % (seen, cfg['observation_history']))
     if manifest.get('algo') not in ('ddpg', 'td3'):
         refuse('a %s checkpoint; ddpg / td3 start only from ddpg / td3 networks' % manifest.get('algo'))
     if manifest.get('env_id') != cfg['env_id']:
@@ -328,34 +324,38 @@ def init_networks(path, agent, cfg):
     if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
         refuse('%s, this run twin_critics=%s' % ('two critics' if 'critic2.net.0.weight' in tensors else 'one critic',
                                                   cfg['twin_critics']))
-    wants = int(cfg['action_history'])
-    obs_dim, act_dim = agent.actor.net[0].in_features, agent.actor.action_scale.numel()
+    wants, sees = int(cfg['action_history']), int(cfg['observation_history'])
+    inputs, act_dim = agent.actor.net[0].in_features, agent.actor.action_scale.numel()
     if had > wants:
         refuse('reads %d past commands, this run only %d (action_history)' % (had, wants))
-    if int(tensors['actor.net.0.weight'].shape[1]) + (wants - had) * act_dim != obs_dim:
-        refuse('its actor reads %d inputs (%d past commands), this run %d (%d past commands)' % (
-            tensors['actor.net.0.weight'].shape[1], had, obs_dim, wants))
-    if had < wants:
-        past_observations = seen * ((obs_dim - wants * act_dim) // (1 + seen))   # they follow the commands
-        tensors = widen_for_history(tensors, act_dim, had, wants, past_observations)
+    if seen > sees:
+        refuse('reads %d past observations, this run only %d (observation_history)' % (seen, sees))
+    obs_dim = (inputs - wants * act_dim) // (1 + sees)   # the env observation's size
+    if int(tensors['actor.net.0.weight'].shape[1]) != obs_dim * (1 + seen) + had * act_dim:
+        refuse('its actor reads %d inputs (%d past commands, %d past observations), this run %d (%d, %d)' % (
+            tensors['actor.net.0.weight'].shape[1], had, seen, inputs, wants, sees))
+    if (had, seen) != (wants, sees):
+        tensors = widen_for_history(tensors, act_dim, had, wants, obs_dim, seen, sees)
     agent.load_tensors(tensors, 'init_from %s' % path)
     return manifest
 
 
-def widen_for_history(tensors, act_dim, had, wants, after=0):
-    """Networks that read `had` past commands, given inputs for `wants` (policies/action_history.py lays the
-    older ones last, followed by `after` values of past observations): zero weights on the new inputs, so the
-    widened networks compute what the source did until training gives those inputs a use (the network surgery
-    that lets a trained policy take a new input)."""
-    extra = (wants - had) * act_dim
+def widen_for_history(tensors, act_dim, had, wants, obs_dim=0, seen=0, sees=0):
+    """Networks that read `had` past commands and `seen` past observations (of `obs_dim` values), given inputs
+    for `wants` and `sees` (the layout of policies/action_history.py: observation, commands newest first, then
+    observations newest first; a critic's scored action follows): zero weights on the new inputs, so the widened
+    networks compute what the source did until training gives those inputs a use (the network surgery that
+    lets a trained policy take a new input)."""
+    new_commands, new_observations = (wants - had) * act_dim, (sees - seen) * obs_dim
     out = dict(tensors)
     for name, w in tensors.items():
         if not name.endswith('.net.0.weight'):
             continue
-        # the actor's input ends with its oldest command (then the past observations); a critic's is followed
-        # by the action it scores
-        at = w.shape[1] - after - (act_dim if name.startswith('critic') else 0)
-        out[name] = torch.cat([w[:, :at], w.new_zeros(w.shape[0], extra), w[:, at:]], dim=1)
+        end = w.shape[1] - (act_dim if name.startswith('critic') else 0)   # where the past observations end
+        commands_end = end - seen * obs_dim                              # where the past commands end
+        zeros = w.new_zeros
+        out[name] = torch.cat([w[:, :commands_end], zeros(w.shape[0], new_commands), w[:, commands_end:end],
+                               zeros(w.shape[0], new_observations), w[:, end:]], dim=1)
     return out
 
 

@@ -14,6 +14,9 @@
 #                   friction-x1.3 run's 330k checkpoint, which hops on that ground (FROM= names another)
 #   Hopper-v5-finetuned-sticky: the same start with friction x 1.0-1.5 (the fine-tuned run forgets x 1.3)
 #   Hopper-v5-finetuned-wide: friction x 0.7-1.5, started from the sticky run's 160k checkpoint (Hopper-v5-dr)
+#   Hopper-v5-finetuned-seeing: Hopper-v5-finetuned-sticky, and the actor also reads its last observation
+#                   (observation_history 1, zero weights at the start), which shows which past command drove
+#                   the last step: one change, measured against that run
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
@@ -24,12 +27,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
-Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, HalfCheetah-v5 or HalfCheetah-v5-seeing"
+Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
+HalfCheetah-v5-seeing"
 ROOT=${RUNS_ROOT:-runs/results}
-finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range
+finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
-    --set "randomize={action_delay: [0, 2], friction_scale: $4, mass_scale: [0.75, 1.2]}" --set action_history=2
+    --set "randomize={action_delay: [0, 2], friction_scale: $4, mass_scale: [0.75, 1.2]}" --set action_history=2 \
+    "${@:5}"
 }
 case ${1:?the first argument must be one of $CASES} in
   Hopper-v5) RUN_NAME=td3-drhist-s0 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
@@ -44,6 +49,8 @@ case ${1:?the first argument must be one of $CASES} in
                --set threads=1 --set total_steps=1000000 --set 'randomize={friction_scale: [1.3, 1.3]}' ;;
   Hopper-v5-finetuned) finetune td3-drhist-finetuned-s0 td3-friction1.3-s0/stopped-330244 300000 '[0.8, 1.4]' ;;
   Hopper-v5-finetuned-sticky) finetune td3-drhist-finetuned-sticky-s0 td3-friction1.3-s0/stopped-330244 600000 '[1.0, 1.5]' ;;
+  Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
+               '[1.0, 1.5]' --set observation_history=1 ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;

@@ -41,8 +41,8 @@ def test_a_run_started_from_a_checkpoint_acts_with_its_networks_and_nothing_else
 
 
 def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
-    """An actor-only checkpoint, another critic count, another env, a missing path, another count of past
-    observations, more past commands."""
+    """An actor-only checkpoint, another critic count, another env, a missing path, more past observations or
+    commands than the run reads, another hidden width."""
     tmp = str(tmp_path)
     source = ddpg.train(_cfg(tmp, 'source', 400))
     best = os.path.join(tmp, 'source', 'best')
@@ -57,45 +57,52 @@ def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
         ddpg.train(other_env)
     with pytest.raises(CheckpointError, match='init_from .*absent.* does not exist'):
         ddpg.train(_cfg(tmp, 'f', 300, init_from=os.path.join(tmp, 'absent')))
-    with pytest.raises(CheckpointError, match='reads 0 past observations, this run 1'):
-        ddpg.train(_cfg(tmp, 'g', 300, init_from=source, observation_history=1))
+    seeing = ddpg.train(_cfg(tmp, 'seeing', 300, observation_history=1))
+    with pytest.raises(CheckpointError, match='reads 1 past observations, this run only 0'):
+        ddpg.train(_cfg(tmp, 'g', 300, init_from=seeing))
     with pytest.raises(CheckpointError, match='reads 1 past commands, this run only 0'):
         ddpg.train(_cfg(tmp, 'c', 300, init_from=ddpg.train(_cfg(tmp, 'remembering', 300, action_history=1))))
+    with pytest.raises(CheckpointError, match=r'init_from .*actor.net.0.bias has shape \[32\], network expects \[16\]'):
+        ddpg.train(_cfg(tmp, 'h', 300, init_from=source, hidden=[16, 16]))
 
 
-def test_a_source_reading_fewer_past_commands_is_widened_with_zero_weights_and_acts_the_same(tmp_path):
+@pytest.mark.parametrize('wants, sees', [(2, 0), (2, 1), (0, 2)])
+def test_a_source_reading_fewer_past_inputs_is_widened_with_zero_weights_and_acts_the_same(tmp_path, wants, sees):
+    """From a source that reads the observation only, to a run reading `wants` past commands and `sees` past
+    observations."""
     tmp = str(tmp_path)
     source = ddpg.train(_cfg(tmp, 'source', 700))
-    started = ddpg.train(_cfg(tmp, 'started', 300, init_from=source, action_history=2))
+    started = ddpg.train(_cfg(tmp, 'started', 300, init_from=source, action_history=wants, observation_history=sees))
     ts, _ = load_checkpoint(source)
     tn, mn = load_checkpoint(started)
-    assert mn['action_history'] == 2
+    assert (mn['action_history'], mn['observation_history']) == (wants, sees)
     obs_dim, act_dim = 4, 1   # InvertedPendulum
+    new = wants * act_dim + sees * obs_dim
     for net in ('actor', 'actor_target', 'critic1', 'critic1_target', 'critic2', 'critic2_target'):
         w0, w = ts[net + '.net.0.weight'], tn[net + '.net.0.weight']
-        assert w.shape[1] == w0.shape[1] + 2 * act_dim, net
+        assert w.shape[1] == w0.shape[1] + new, net
         assert torch.equal(w[:, :obs_dim], w0[:, :obs_dim]), net
-        assert not w[:, obs_dim:obs_dim + 2].any(), net                       # the two past commands
+        assert not w[:, obs_dim:obs_dim + new].any(), net                   # the past commands and observations
         if net.startswith('critic'):
             assert torch.equal(w[:, -act_dim:], w0[:, -act_dim:]), net        # the scored action stays last
-    # the same decisions, whatever the past commands read (to rounding: a wider matmul may sum in another order)
+    # the same decisions, whatever the past inputs read (to rounding: a wider matmul may sum in another order)
     old = DeterministicActor.from_checkpoint(source).network
-    new = DeterministicActor.from_checkpoint(started).network
+    widened = DeterministicActor.from_checkpoint(started).network
     x = torch.randn(64, obs_dim)
-    past = torch.rand(64, 2) * 2 - 1
+    past = torch.rand(64, new) * 2 - 1
     with torch.inference_mode():
-        torch.testing.assert_close(new(torch.cat([x, past], dim=1)), old(x), rtol=0, atol=1e-6)
+        torch.testing.assert_close(widened(torch.cat([x, past], dim=1)), old(x), rtol=0, atol=1e-6)
 
 
-def test_widening_puts_the_new_commands_before_the_past_observations():
-    """Actor input [obs 2, a(t-1) 1, o(t-1) 2] -> [obs 2, a(t-1), a(t-2), o(t-1) 2]; a critic's scored action
-    stays last."""
+def test_widening_puts_the_new_commands_before_the_past_observations_and_the_new_observations_last():
+    """Actor input [obs 2, a(t-1) 1, o(t-1) 2] -> [obs 2, a(t-1), a(t-2), o(t-1) 2, o(t-2) 2]; a critic's scored
+    action stays last."""
     actor = torch.arange(5.0).repeat(3, 1)
     critic = torch.arange(6.0).repeat(3, 1)
     out = ddpg.widen_for_history({'actor.net.0.weight': actor, 'critic1.net.0.weight': critic},
-                                 act_dim=1, had=1, wants=2, after=2)
-    torch.testing.assert_close(out['actor.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4.]))
-    torch.testing.assert_close(out['critic1.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4., 5.]))
+                                 act_dim=1, had=1, wants=2, obs_dim=2, seen=1, sees=2)
+    torch.testing.assert_close(out['actor.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4., 0., 0.]))
+    torch.testing.assert_close(out['critic1.net.0.weight'][0], torch.tensor([0., 1., 2., 0., 3., 4., 0., 0., 5.]))
 
 
 def test_a_learner_fed_from_topics_refuses_init_from():
