@@ -20,6 +20,7 @@ at each episode start (`reset`); policy_node clears it on activation and at each
 simulator.
 """
 import numpy as np
+import torch
 
 
 def normalise(action, low, high):
@@ -113,6 +114,25 @@ class History:
         inputs = self.extend(obs)
         self.observe(obs)
         return inputs
+
+
+def widen_inputs(w, axis, act_dim, had, wants, obs_dim=0, seen=0, sees=0, then=0):
+    """A weight whose input axis `axis` reads this module's layout for `had` past commands and `seen` past
+    observations (of `obs_dim` values each), followed by `then` other values (a critic's scored action), widened
+    to read `wants` and `sees`: zeros for the new inputs, so the layer computes what it did until training gives
+    them a use (the network surgery that lets a trained policy take a new input)."""
+    n = w.shape[axis]
+    end = n - then                       # where the past observations end
+    commands_end = end - seen * obs_dim  # where the past commands end
+    shape = list(w.shape)
+
+    def zeros(k):
+        shape[axis] = k
+        return w.new_zeros(shape)
+    parts = [w.narrow(axis, 0, commands_end), zeros((wants - had) * act_dim),
+             w.narrow(axis, commands_end, end - commands_end), zeros((sees - seen) * obs_dim),
+             w.narrow(axis, end, then)]
+    return torch.cat(parts, dim=axis)
 
 
 def _count(manifest, key):

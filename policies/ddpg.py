@@ -28,7 +28,7 @@ from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
 from policies.config import option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
-from policies.action_history import history_steps, observation_steps, with_memory
+from policies.action_history import history_steps, observation_steps, widen_inputs, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
 from policies.evaluate import evaluate
@@ -301,12 +301,12 @@ def restore(path, agent, buffer=None):
     return state, st
 
 
-def init_networks(path, agent, cfg):
-    """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
-    optimisers, counters and replay stay fresh. The checkpoint must be a ddpg / td3 one of the same env with
-    the same critic count (twin_critics), hold the critics (a periodic, stopped or final checkpoint, not an
-    actor-only `best` or shipped actor), read at most the run's action_history and observation_history, and
-    match its sizes and hidden widths."""
+def start_checkpoint(path, cfg, algos, critic_tensor):
+    """The checkpoint `init_from` names, checked for a run of config `cfg`: one of `algos`, trained on the same
+    env, holding the critics (`critic_tensor` among its tensors: a periodic, stopped or final checkpoint, not an
+    actor-only `best` or shipped actor) and reading at most the run's action_history and observation_history.
+    Returns (tensors, manifest, its past commands, its past observations); raises CheckpointError naming
+    init_from."""
     def refuse(why):
         raise ckpt.CheckpointError('init_from %s: %s' % (path, why))
     try:
@@ -314,48 +314,58 @@ def init_networks(path, agent, cfg):
         had, seen = history_steps(manifest), observation_steps(manifest)
     except (ckpt.CheckpointError, ValueError) as e:
         refuse(str(e))
-    if manifest.get('algo') not in ('ddpg', 'td3'):
-        refuse('a %s checkpoint; ddpg / td3 start only from ddpg / td3 networks' % manifest.get('algo'))
+    if manifest.get('algo') not in algos:
+        refuse('a %s checkpoint; a %s run starts only from %s networks' % (
+            manifest.get('algo'), cfg['algo'], ' / '.join(algos)))
     if manifest.get('env_id') != cfg['env_id']:
         refuse('trained on %s, this run is on %s' % (manifest.get('env_id'), cfg['env_id']))
-    if 'critic1.net.0.weight' not in tensors:
+    if critic_tensor not in tensors:
         refuse('an actor only (a best or shipped checkpoint); starting needs the critics too: give a periodic, '
                'stopped-* or final checkpoint')
-    if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
-        refuse('%s, this run twin_critics=%s' % ('two critics' if 'critic2.net.0.weight' in tensors else 'one critic',
-                                                  cfg['twin_critics']))
+    for key, n, what in (('action_history', had, 'commands'), ('observation_history', seen, 'observations')):
+        if n > int(cfg[key]):
+            refuse('reads %d past %s, this run only %d (%s)' % (n, what, cfg[key], key))
+    return tensors, manifest, had, seen
+
+
+def check_start_inputs(path, source_inputs, run_inputs, act_dim, had, seen, cfg):
+    """The env observation's size of a run reading `run_inputs` values, checked against a source reading
+    `source_inputs` with `had` past commands and `seen` past observations."""
     wants, sees = int(cfg['action_history']), int(cfg['observation_history'])
-    inputs, act_dim = agent.actor.net[0].in_features, agent.actor.action_scale.numel()
-    if had > wants:
-        refuse('reads %d past commands, this run only %d (action_history)' % (had, wants))
-    if seen > sees:
-        refuse('reads %d past observations, this run only %d (observation_history)' % (seen, sees))
-    obs_dim = (inputs - wants * act_dim) // (1 + sees)   # the env observation's size
-    if int(tensors['actor.net.0.weight'].shape[1]) != obs_dim * (1 + seen) + had * act_dim:
-        refuse('its actor reads %d inputs (%d past commands, %d past observations), this run %d (%d, %d)' % (
-            tensors['actor.net.0.weight'].shape[1], had, seen, inputs, wants, sees))
-    if (had, seen) != (wants, sees):
-        tensors = widen_for_history(tensors, act_dim, had, wants, obs_dim, seen, sees)
+    obs_dim = (run_inputs - wants * act_dim) // (1 + sees)
+    if source_inputs != obs_dim * (1 + seen) + had * act_dim:
+        raise ckpt.CheckpointError('init_from %s: its actor reads %d inputs (%d past commands, %d past '
+                                   'observations), this run %d (%d, %d)' % (path, source_inputs, had, seen,
+                                                                             run_inputs, wants, sees))
+    return obs_dim
+
+
+def init_networks(path, agent, cfg):
+    """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
+    optimisers, counters and replay stay fresh. The checkpoint (`start_checkpoint`) must be a ddpg / td3 one
+    with the same critic count (twin_critics) and match the run's sizes and hidden widths; one reading fewer
+    past commands or observations is widened with zero weights."""
+    tensors, manifest, had, seen = start_checkpoint(path, cfg, ('ddpg', 'td3'), 'critic1.net.0.weight')
+    if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
+        raise ckpt.CheckpointError('init_from %s: %s, this run twin_critics=%s' % (
+            path, 'two critics' if 'critic2.net.0.weight' in tensors else 'one critic', cfg['twin_critics']))
+    act_dim = agent.actor.action_scale.numel()
+    obs_dim = check_start_inputs(path, int(tensors['actor.net.0.weight'].shape[1]), agent.actor.net[0].in_features,
+                                 act_dim, had, seen, cfg)
+    tensors = widen_for_history(tensors, act_dim, had, int(cfg['action_history']), obs_dim, seen,
+                                int(cfg['observation_history']))
     agent.load_tensors(tensors, 'init_from %s' % path)
     return manifest
 
 
 def widen_for_history(tensors, act_dim, had, wants, obs_dim=0, seen=0, sees=0):
-    """Networks that read `had` past commands and `seen` past observations (of `obs_dim` values), given inputs
-    for `wants` and `sees` (the layout of policies/action_history.py: observation, commands newest first, then
-    observations newest first; a critic's scored action follows): zero weights on the new inputs, so the widened
-    networks compute what the source did until training gives those inputs a use (the network surgery that
-    lets a trained policy take a new input)."""
-    new_commands, new_observations = (wants - had) * act_dim, (sees - seen) * obs_dim
+    """DDPG / TD3 networks that read `had` past commands and `seen` past observations, given inputs for `wants`
+    and `sees` (`widen_inputs` on each first layer; a critic's scored action follows the observation part)."""
     out = dict(tensors)
     for name, w in tensors.items():
-        if not name.endswith('.net.0.weight'):
-            continue
-        end = w.shape[1] - (act_dim if name.startswith('critic') else 0)   # where the past observations end
-        commands_end = end - seen * obs_dim                              # where the past commands end
-        zeros = w.new_zeros
-        out[name] = torch.cat([w[:, :commands_end], zeros(w.shape[0], new_commands), w[:, commands_end:end],
-                               zeros(w.shape[0], new_observations), w[:, end:]], dim=1)
+        if name.endswith('.net.0.weight'):
+            out[name] = widen_inputs(w, 1, act_dim, had, wants, obs_dim, seen, sees,
+                                     then=act_dim if name.startswith('critic') else 0)
     return out
 
 

@@ -19,7 +19,9 @@ import dataclasses
 import json
 import math
 import os
+import sys
 import time
+import typing
 
 import numpy as np
 import torch
@@ -31,8 +33,8 @@ from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.config import check_config, option
 from policies.cpu import flush_denormals, set_training_threads
-from policies.ddpg import FAST_PATHS, resolve_fast_path
-from policies.action_history import with_memory
+from policies.ddpg import FAST_PATHS, check_start_inputs, resolve_fast_path, start_checkpoint
+from policies.action_history import widen_inputs, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
 from policies.evaluate import evaluate
@@ -80,6 +82,11 @@ class TD7Config(ContinuousControlOptions):
     save_replay: bool = option(True, 'keep the replay (and its priorities) in resumable checkpoints')
     keep_best: bool = option(True, 'run_dir/best: policy-only checkpoint of the best evaluation')
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
+    init_from: typing.Optional[str] = option(
+        None, "resumable TD7 checkpoint whose networks (encoders, actor, critics, their targets, the checkpoint "
+              "policy) and value-clipping range a new run starts from (fine-tuning): fresh optimisers, replay and "
+              "checkpoint rule, step 0, acted by that policy with exploration noise from the first step; a source "
+              "reading fewer past commands or observations gets zero weights on the new inputs; ignored on --resume")
 
 
 CONFIG = TD7Config
@@ -344,6 +351,38 @@ def restore(path, agent, rule, np_rng, env, buffer=None):
     return state
 
 
+# the first layers that read the observation (then, in a critic, the action it scores)
+_READS_OBSERVATION = ('.zs1.weight', '.l0.weight')
+_READS_OBSERVATION_AND_ACTION = ('critic.weights.0', 'critic_target.weights.0')
+
+
+def init_networks(path, agent, hp):
+    """Start `agent` from checkpoint `path`'s networks (`start_checkpoint`: a resumable TD7 checkpoint of the same
+    env, with SALE on or off as the run and the same widths) and its value-clipping range: a loaded critic's
+    targets clipped to [0, 0] until the first refresh would undo it. Optimisers, counters, replay and the
+    checkpoint rule stay fresh. A source reading fewer past commands or observations is widened with zero
+    weights."""
+    cfg = dataclasses.asdict(hp)
+    tensors, manifest, had, seen = start_checkpoint(path, cfg, ('td7',), 'critic.weights.0')
+    if (manifest.get('config') or {}).get('sale') != hp.sale:   # other widths: load_tensors names the tensor
+        raise ckpt.CheckpointError('init_from %s: sale=%r, this run sale=%r' % (
+            path, (manifest.get('config') or {}).get('sale'), hp.sale))
+    act_dim = agent.actor.l3.out_features
+    obs_dim = check_start_inputs(path, int(tensors['actor.l0.weight'].shape[1]), agent.actor.l0.in_features,
+                                 act_dim, had, seen, cfg)
+    wants, sees = hp.action_history, hp.observation_history
+    for name, w in list(tensors.items()):
+        if name.endswith(_READS_OBSERVATION):
+            tensors[name] = widen_inputs(w, 1, act_dim, had, wants, obs_dim, seen, sees)
+        elif name in _READS_OBSERVATION_AND_ACTION:   # (2, inputs, hidden)
+            tensors[name] = widen_inputs(w, 1, act_dim, had, wants, obs_dim, seen, sees, then=act_dim)
+    agent.load_tensors(tensors, 'init_from %s' % path)
+    state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())['agent']
+    agent.q_low, agent.q_high, agent.seen_low, agent.seen_high = (state[k] for k in (
+        'q_low', 'q_high', 'seen_low', 'seen_high'))
+    return manifest
+
+
 def load_policy(path):
     from policies.actor import load_actor
     return load_actor(path)
@@ -375,6 +414,10 @@ def train(cfg, on_step=None):
         if len(buffer) == 0:
             raise ckpt.CheckpointError('%s holds no replay; TD7 resumes only with its replay' % hp.resume)
         obs, _ = env.reset()   # the env RNG was saved right before this reset
+    elif hp.init_from:
+        start = init_networks(hp.init_from, agent, hp)
+        print('[detctl] networks from %s (td7, %s env steps); optimisers, replay and checkpoint rule fresh' % (
+            hp.init_from, start.get('env_steps')), file=sys.stderr)
 
     logger = RunLogger(hp.run_dir, dataclasses.asdict(hp), hp.total_steps, tensorboard=hp.tensorboard,
                        progress=hp.progress, start_step=step, start_updates=agent.updates, start_wall=wall0)
@@ -406,10 +449,12 @@ def train(cfg, on_step=None):
 
     scale, bias = (high - low) / 2, (high + low) / 2
     learning = step >= hp.learning_starts   # training starts at the first episode end after learning_starts
+    # uniform random actions fill the first replay, unless the networks came trained (init_from)
+    acting = bool(hp.init_from)
     ep_ret, ep_len = 0.0, 0
     t_start, step0 = time.time(), step   # a resumed run reports the steps of this process
     while step < hp.total_steps:
-        norm_act = agent.explore(obs, np_rng) if learning else np_rng.uniform(-1.0, 1.0, act_dim)
+        norm_act = agent.explore(obs, np_rng) if learning or acting else np_rng.uniform(-1.0, 1.0, act_dim)
         next_obs, rew, terminated, truncated, _ = env.step(norm_act * scale + bias)
         buffer.add(obs, norm_act, rew, next_obs, terminated)
         obs = next_obs

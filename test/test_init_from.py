@@ -1,4 +1,5 @@
 """init_from: a new run starts from another checkpoint's networks (fine-tuning), with everything else fresh."""
+import json
 import os
 
 import numpy as np
@@ -110,3 +111,81 @@ def test_a_learner_fed_from_topics_refuses_init_from():
     from policies.online import OnlineLearner
     with pytest.raises(ConfigError, match='init_from is for detctl train on an env'):
         OnlineLearner({'init_from': '/some/checkpoint', 'threads': 1})
+
+
+def _td7_cfg(tmp, name, total, **sets):
+    cfg = load_config('td7', 'InvertedPendulum-v5', sets=[
+        'zs_dim=16', 'enc_hidden=16', 'actor_hidden=16', 'critic_hidden=16', 'batch_size=32', 'learning_starts=300',
+        'target_update_every=50', 'eval_every=100000', 'eval_episodes=2', 'checkpoint_every=100000',
+        'tensorboard=false', 'log_every=100'])
+    cfg.update(total_steps=total, run_dir=os.path.join(tmp, name), progress=False, command='test', **sets)
+    return cfg
+
+
+def test_td7_starts_from_a_checkpoint_widened_for_more_past_inputs_with_its_clipping_range(tmp_path):
+    """Every network that reads the observation (encoders, actor, critics, their targets, the checkpoint policy)
+    gets zero weights on the new inputs and acts as before; the value-clipping range comes along; the first
+    steps are the loaded policy's with exploration noise, not uniform."""
+    from policies import td7
+    tmp = str(tmp_path)
+    source = td7.train(_td7_cfg(tmp, 'source', 900))
+    started = td7.train(_td7_cfg(tmp, 'started', 300, init_from=source, action_history=1, observation_history=1))
+    ts, _ = load_checkpoint(source)
+    tn, mn = load_checkpoint(started)
+    assert mn['config']['init_from'] == source and mn['updates'] == 0
+    obs_dim, act_dim = 4, 1
+    widened = {k for k in ts if k.endswith(('.zs1.weight', '.l0.weight')) or k.startswith(('critic.weights.0',
+                                                                                             'critic_target.weights.0'))}
+    assert {'actor.l0.weight', 'encoder.state.zs1.weight', 'fixed_encoder_target.state.zs1.weight',
+            'checkpoint_policy.encoder.zs1.weight', 'checkpoint_policy.actor.l0.weight',
+            'critic_target.weights.0'} <= widened
+    for k in ts:
+        if k not in widened:
+            assert torch.equal(ts[k], tn[k]), k
+            continue
+        w0, w = ts[k], tn[k]
+        axis_len = w.shape[1]
+        assert axis_len == w0.shape[1] + act_dim + obs_dim, k
+        assert torch.equal(w.narrow(1, 0, obs_dim), w0.narrow(1, 0, obs_dim)), k
+        assert not w.narrow(1, obs_dim, act_dim + obs_dim).any(), k
+        if k.startswith('critic'):
+            assert torch.equal(w.narrow(1, axis_len - act_dim, act_dim), w0.narrow(1, w0.shape[1] - act_dim, act_dim))
+    state = lambda run: json.load(open(os.path.join(run, 'train_state.json')))['agent']
+    for k in ('q_low', 'q_high', 'seen_low', 'seen_high'):
+        assert state(started)[k] == state(source)[k], k
+    assert state(source)['q_high'] > 1.0
+    old = DeterministicActor.from_checkpoint(source).network
+    new = DeterministicActor.from_checkpoint(started).network
+    x = torch.randn(64, obs_dim)
+    with torch.inference_mode():
+        torch.testing.assert_close(new(torch.cat([x, torch.rand(64, act_dim + obs_dim)], dim=1)), old(x),
+                                   rtol=0, atol=1e-5)
+    # the explorer: the current actor reading the fixed encoder (in [-1, 1], as the replay holds actions)
+    from policies.checkpoint import load_module_from
+    from policies.sale import SaleActor, StateEncoder
+    actor = load_module_from(tn, 'actor', SaleActor(obs_dim + act_dim + obs_dim, act_dim, 16, 16))
+    encoder = load_module_from(tn, 'fixed_encoder.state', StateEncoder(obs_dim + act_dim + obs_dim, 16, 16))
+    with np.load(os.path.join(started, 'replay.npz'), allow_pickle=False) as z:
+        obs, act, n = z['obs'], z['act'], int(z['meta'][1])
+    with torch.inference_mode():
+        o = torch.from_numpy(obs[:n]).float()
+        policy = actor(o, encoder(o)).numpy()
+    assert np.std(act[:n] - policy) < 0.15, np.std(act[:n] - policy)
+
+
+def test_td7_init_from_refuses_what_it_cannot_start_from(tmp_path):
+    from policies import td7
+    tmp = str(tmp_path)
+    source = td7.train(_td7_cfg(tmp, 'source', 400))
+    with pytest.raises(CheckpointError, match='actor only'):
+        td7.train(_td7_cfg(tmp, 'b', 300, init_from=os.path.join(tmp, 'source', 'best')))
+    with pytest.raises(CheckpointError, match='sale=True, this run sale=False'):
+        td7.train(_td7_cfg(tmp, 's', 300, init_from=source, sale=False))
+    with pytest.raises(CheckpointError, match=r'critic.biases.0 has shape \[2, 1, 16\], network expects \[2, 1, 32\]'):
+        td7.train(_td7_cfg(tmp, 'w', 300, init_from=source, critic_hidden=32))
+    with pytest.raises(CheckpointError, match='a td7 checkpoint; a td3 run starts only from ddpg / td3'):
+        ddpg.train(_cfg(tmp, 'd', 300, init_from=source))
+    with pytest.raises(CheckpointError, match='a td3 checkpoint; a td7 run starts only from td7'):
+        td7.train(_td7_cfg(tmp, 't', 300, init_from=ddpg.train(_cfg(tmp, 'td3', 300))))
+    with pytest.raises(CheckpointError, match='reads 1 past observations, this run only 0'):
+        td7.train(_td7_cfg(tmp, 'o', 300, init_from=td7.train(_td7_cfg(tmp, 'seeing', 300, observation_history=1))))
