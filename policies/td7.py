@@ -377,7 +377,11 @@ def init_networks(path, agent, hp):
         elif name in _READS_OBSERVATION_AND_ACTION:   # (2, inputs, hidden)
             tensors[name] = widen_inputs(w, 1, act_dim, had, wants, obs_dim, seen, sees, then=act_dim)
     agent.load_tensors(tensors, 'init_from %s' % path)
-    state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())['agent']
+    try:
+        state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())['agent']
+    except ckpt.CheckpointError as e:
+        raise ckpt.CheckpointError('init_from %s: TD7 starts from the value-clipping range in train_state.json '
+                                   '(checkpoints/latest, final, a results/snapshot.sh copy): %s' % (path, e))
     agent.q_low, agent.q_high, agent.seen_low, agent.seen_high = (state[k] for k in (
         'q_low', 'q_high', 'seen_low', 'seen_high'))
     return manifest

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Keep the weights a run's checkpoints/latest holds now as <run>/stopped-<env steps> (manifest + weights
-# only: no replay, no optimiser), so `detctl eval` can measure them after the run has been resumed and has
-# overwritten checkpoints/latest. Prints the copy's path.
+# Keep the weights a run's checkpoints/latest holds now as <run>/stopped-<env steps> (manifest + weights, and
+# train_state.json where there is one -- TD7's init_from reads its value-clipping range there; no replay, no
+# optimiser), so `detctl eval` can measure them after the run has been resumed and has overwritten
+# checkpoints/latest. Prints the copy's path.
 # Usage: results/snapshot.sh runs/results/PongNoFrameskip-v4/dddqn-fast-s0
 #   then .venv/bin/detctl eval <printed path> --episodes 10
 set -euo pipefail
@@ -14,12 +15,18 @@ dst=$run/stopped-$steps
 tmp=$run/.stopped-$steps.tmp.$$   # not matched by stopped-* while it is being written
 rm -rf "$tmp"; mkdir -p "$tmp"
 cp "$src/manifest.json" "$src/weights.safetensors" "$tmp/"
+[ ! -f "$src/train_state.json" ] || cp "$src/train_state.json" "$tmp/"
 # a running training may replace checkpoints/latest between the two copies: the manifest's sha256 tells
 if ! .venv/bin/python -c '
 import hashlib, json, sys
+import os
 d = sys.argv[1]
-want = json.load(open(d + "/manifest.json"))["weights_sha256"]
-sys.exit(hashlib.sha256(open(d + "/weights.safetensors", "rb").read()).hexdigest() != want)' "$tmp"; then
+m = json.load(open(d + "/manifest.json"))
+digest = lambda name: hashlib.sha256(open(os.path.join(d, name), "rb").read()).hexdigest()
+same = digest("weights.safetensors") == m["weights_sha256"]
+if os.path.exists(os.path.join(d, "train_state.json")):
+    same = same and digest("train_state.json") == (m.get("files") or {}).get("train_state.json")
+sys.exit(not same)' "$tmp"; then
   rm -rf "$tmp"; echo "checkpoint $src changed while copying; run again" >&2; exit 1
 fi
 rm -rf "$dst"; mv "$tmp" "$dst"   # whole or not at all

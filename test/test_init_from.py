@@ -1,6 +1,7 @@
 """init_from: a new run starts from another checkpoint's networks (fine-tuning), with everything else fresh."""
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -189,3 +190,9 @@ def test_td7_init_from_refuses_what_it_cannot_start_from(tmp_path):
         td7.train(_td7_cfg(tmp, 't', 300, init_from=ddpg.train(_cfg(tmp, 'td3', 300))))
     with pytest.raises(CheckpointError, match='reads 1 past observations, this run only 0'):
         td7.train(_td7_cfg(tmp, 'o', 300, init_from=td7.train(_td7_cfg(tmp, 'seeing', 300, observation_history=1))))
+    weights_only = os.path.join(tmp, 'weights-only')
+    os.makedirs(weights_only)
+    for name in ('manifest.json', 'weights.safetensors'):
+        shutil.copy(os.path.join(source, name), weights_only)
+    with pytest.raises(CheckpointError, match='value-clipping range in train_state.json'):
+        td7.train(_td7_cfg(tmp, 'n', 300, init_from=weights_only))
