@@ -57,14 +57,14 @@ class History:
         self.shown = False
 
     def push(self, action):
-        """Record a command sent (nothing to do for an actor that reads no commands)."""
+        """Record a command sent (nothing to record for an actor that reads no commands)."""
+        self.shown = False   # the step is complete
         if not self.steps:
             return
         a = normalise(np.asarray(action).reshape(-1), self.low, self.high)
         acts = self.values[:self.n_actions]
         acts[self.act_dim:] = acts[:-self.act_dim].copy()
         acts[:self.act_dim] = a
-        self.shown = False
 
     def observe(self, obs):
         """Record an observation shown to the actor (after `extend` built its input from it)."""
@@ -184,8 +184,8 @@ class RememberingActor:
                              'observations)' % (np.shape(obs), self.obs_dim, self.history.steps,
                                                 self.history.observations))
         action = self.actor.act(self.history.show(x))
-        if np.isfinite(action).all():   # else the caller's fallback is the command sent (and recorded)
-            self.history.push(action)
+        if np.shape(action) == (self.history.act_dim,) and np.isfinite(action).all():
+            self.history.push(action)   # else the caller's fallback is the command sent (and recorded)
         return action
 
     def __getattr__(self, name):   # network, plan, path, ...: the wrapped actor's

@@ -85,8 +85,9 @@ class TD7Config(ContinuousControlOptions):
     init_from: typing.Optional[str] = option(
         None, "resumable TD7 checkpoint whose networks (encoders, actor, critics, their targets, the checkpoint "
               "policy) and value-clipping range a new run starts from (fine-tuning): fresh optimisers, replay and "
-              "checkpoint rule, step 0, acted by that policy with exploration noise from the first step; a source "
-              "reading fewer past commands or observations gets zero weights on the new inputs; ignored on --resume")
+              "checkpoint rule, step 0, acted by the loaded actor (reading the fixed encoder) with exploration "
+              "noise from the first step; a source reading fewer past commands or observations gets zero weights "
+              "on the new inputs; ignored on --resume")
 
 
 CONFIG = TD7Config

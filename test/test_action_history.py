@@ -58,12 +58,12 @@ def test_a_fallback_command_keeps_one_observation_entry_per_step():
     """A fallback after the actor was shown the step's observation (its output was unusable) records only the
     command; a fallback for a step it was not shown holds the newest observation for it."""
     class NaNActor:
-        obs_dim = 2 + 1 + 4
-        answer = np.array([0.5])
+        def __init__(self, obs_dim):
+            self.obs_dim, self.answer = obs_dim, np.array([0.5])
 
         def act(self, x):
             return self.answer
-    actor = RememberingActor(NaNActor(), 1, [-1.0], [1.0], observations=2)
+    actor = RememberingActor(NaNActor(2 + 1 + 4), 1, [-1.0], [1.0], observations=2)
     actor.act(np.array([1.0, 2.0]))                       # shown, answered: both recorded
     np.testing.assert_array_equal(actor.history.values, [0.5, 1.0, 2.0, 0.0, 0.0])
     actor.actor.answer = np.array([np.nan])
@@ -80,6 +80,11 @@ def test_a_fallback_command_keeps_one_observation_entry_per_step():
     held.push([0.0])
     held.push_fallback([0.0])
     np.testing.assert_array_equal(held.values, [0.0, 7.0, 7.0])
+    # an actor reading past observations only: a completed step is complete too
+    seen_only = RememberingActor(NaNActor(2 + 4), 0, [-1.0], [1.0], observations=2)
+    seen_only.act(np.array([1.0, 2.0]))
+    seen_only.history.push_fallback([0.0])
+    np.testing.assert_array_equal(seen_only.history.values, [1.0, 2.0, 1.0, 2.0])
 
 
 def test_training_env_shows_the_last_observations_after_the_commands():
