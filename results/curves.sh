@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 for run in "${RUNS_ROOT:-runs/results}"/*/*/; do
   env=$(basename "$(dirname "$run")") name=$(basename "$run")
-  [ -f "$run/evals.csv" ] || continue
+  [ -f "$run/evals.csv" ] && [ -f "$run/losses.csv" ] || continue   # not yet updating: nothing to plot
   # the ablation variants: results/ablations_plot.sh (no<component>: TD7 without one, results/td7.sh; dr: domain-randomised, dr-seeing: that reading its last observation too, dr-seeing-finetuned: that started from the dr run, drhist: that with the action history, drhist-sticky: that with friction moved up, friction1.3: trained on friction x 1.3 only, drhist-finetuned(-sticky|-wide|-seeing): randomised from another run's networks, results/robust.sh; fullobs: Humanoid's full-observation run, the table's; n3: Pong's 3-step-return run; ls10k: Hopper with 10k random steps; paper: --config paper); fast, fast-half: Pong's --config fast runs (results/pong_fast.sh)
   [[ $name =~ ^[a-z0-9]+(-fullobs|-dr(-seeing(-finetuned)?)?|-drhist(-finetuned)?(-sticky|-wide|-seeing)?|-friction[0-9.]+|-n[0-9]+|-ls[0-9]+k|-paper|-fast(-half)?|-no(sale|lap|ckpt|clip))?-s[0-9]+$ ]] || continue
   out=results/curves/data/$env/$name
