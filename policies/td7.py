@@ -365,9 +365,14 @@ def init_networks(path, agent, hp):
     weights."""
     cfg = dataclasses.asdict(hp)
     tensors, manifest, had, seen = start_checkpoint(path, cfg, ('td7',), 'critic.weights.0')
-    if (manifest.get('config') or {}).get('sale') != hp.sale:   # other widths: load_tensors names the tensor
-        raise ckpt.CheckpointError('init_from %s: sale=%r, this run sale=%r' % (
-            path, (manifest.get('config') or {}).get('sale'), hp.sale))
+    source_sale = (manifest.get('config') or {}).get('sale')
+    if source_sale != hp.sale:   # other widths: load_tensors names the tensor
+        raise ckpt.CheckpointError('init_from %s: sale=%r, this run sale=%r' % (path, source_sale, hp.sale))
+    try:   # read before anything is loaded: a refused source leaves the agent as it was
+        state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())['agent']
+    except ckpt.CheckpointError as e:
+        raise ckpt.CheckpointError('init_from %s: TD7 starts from the value-clipping range in train_state.json '
+                                   '(checkpoints/latest, final, a results/snapshot.sh copy): %s' % (path, e))
     act_dim = agent.actor.l3.out_features
     obs_dim = check_start_inputs(path, int(tensors['actor.l0.weight'].shape[1]), agent.actor.l0.in_features,
                                  act_dim, had, seen, cfg)
@@ -378,11 +383,6 @@ def init_networks(path, agent, hp):
         elif name in _READS_OBSERVATION_AND_ACTION:   # (2, inputs, hidden)
             tensors[name] = widen_inputs(w, 1, act_dim, had, wants, obs_dim, seen, sees, then=act_dim)
     agent.load_tensors(tensors, 'init_from %s' % path)
-    try:
-        state = json.loads(open(ckpt.check_file(path, 'train_state.json', manifest)).read())['agent']
-    except ckpt.CheckpointError as e:
-        raise ckpt.CheckpointError('init_from %s: TD7 starts from the value-clipping range in train_state.json '
-                                   '(checkpoints/latest, final, a results/snapshot.sh copy): %s' % (path, e))
     agent.q_low, agent.q_high, agent.seen_low, agent.seen_high = (state[k] for k in (
         'q_low', 'q_high', 'seen_low', 'seen_high'))
     return manifest
