@@ -70,7 +70,7 @@ class DDPGConfig(ContinuousControlOptions):
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
     keep_best: bool = option(True, 'run_dir/best: actor-only checkpoint of the best evaluation')
     fast_path: str = option('auto', 'update implementation (policies/fast_update.py): auto = bf16 on AMX CPUs for '
-                                    '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
+                                    '>=128-unit nets, fp32-fused elsewhere; off = the plain autograd update',
                             choices=FAST_PATHS)
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
     init_from: typing.Optional[str] = option(
@@ -85,8 +85,8 @@ CONFIG = DDPGConfig
 
 def resolve_fast_path(mode, hidden):
     """`fast_path` config -> 'off' | 'fp32' | 'bf16'. auto: bf16 where the CPU multiplies bf16 on AMX and the
-    layers are big enough for it to pay (>= 128 units), fp32-fused for big layers elsewhere, the plain
-    autograd update for small nets (which are env-bound anyway)."""
+    layers are big enough for it to pay (>= 128 units), fp32-fused otherwise (small nets too: their update is
+    per-op overhead, which the fused path removes)."""
     mode = {False: 'off', True: 'auto'}.get(mode, mode)  # YAML reads a bare `off` as false
     if mode not in FAST_PATHS:
         raise ValueError('fast_path must be one of %s, got %r' % ('|'.join(FAST_PATHS), mode))
@@ -94,9 +94,7 @@ def resolve_fast_path(mode, hidden):
         warn_slow_bf16('fast_path: bf16')
     if mode != 'auto':
         return mode
-    if min(int(h) for h in hidden) < 128:
-        return 'off'
-    return 'bf16' if cpu_has_fast_bf16() else 'fp32'
+    return 'bf16' if min(int(h) for h in hidden) >= 128 and cpu_has_fast_bf16() else 'fp32'
 
 
 class DDPG:

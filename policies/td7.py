@@ -69,7 +69,7 @@ class TD7Config(ContinuousControlOptions):
     critic_hidden: int = option(256, 'hidden width of each critic')
     critic_lr: float = option(3e-4, 'Adam learning rate of the critics')
     fast_path: str = option('auto', 'update implementation (policies/td7_fast.py): auto = bf16 on AMX CPUs for '
-                                    '>=128-unit nets, fp32-fused elsewhere, plain autograd for small nets',
+                                    '>=128-unit nets, fp32-fused elsewhere; off = the plain autograd update',
                             choices=FAST_PATHS)
     # LAP
     lap_alpha: float = option(0.4, 'priority exponent alpha')

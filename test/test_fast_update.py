@@ -118,7 +118,7 @@ def test_fast_fp32_soft_sync_is_the_plain_formula():
 def test_auto_resolution():
     amx = getattr(torch.cpu, '_is_amx_tile_supported', lambda: False)()
     assert resolve_fast_path('auto', [400, 300]) == ('bf16' if amx else 'fp32')
-    assert resolve_fast_path('auto', [16, 16]) == 'off'
+    assert resolve_fast_path('auto', [16, 16]) == 'fp32'         # small nets: bf16 would not pay
     assert resolve_fast_path(False, [400, 300]) == 'off'        # YAML reads a bare `off` as false
     assert resolve_fast_path('fp32', [16, 16]) == 'fp32'
     with pytest.raises(ValueError, match='fast_path'):

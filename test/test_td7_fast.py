@@ -178,8 +178,8 @@ def test_fast_path_keeps_names_and_live_views():
 
 def test_fast_path_resolution():
     assert resolve_fast_path('auto', [256, 256, 256, 256]) == ('bf16' if cpu_has_fast_bf16() else 'fp32')
-    assert resolve_fast_path('auto', [16, 256]) == 'off'
-    assert _agent('auto').fast is None                          # 24..48-unit nets: the plain update
+    assert resolve_fast_path('auto', [16, 256]) == 'fp32'       # a small layer: bf16 would not pay
+    assert _agent('auto').fast is not None and _agent('off').fast is None
     assert load_config('td7', 'Hopper-v5')['fast_path'] == 'auto'
     assert load_config('td7', 'Hopper-v5', sets=['fast_path=off'])['fast_path'] == 'off'
     with pytest.raises(Exception, match='fast_path'):
