@@ -11,7 +11,7 @@ venv:
 	@bash scripts/setup_venv.sh
 
 test: venv
-	$(PY) -m pytest test -q -ra --timeout=900 --durations=15
+	$(PY) -m pytest test -q -ra --timeout=900 --durations=30
 
 test-fast: venv
 	$(PY) -m pytest test -q -ra -m "not slow" --timeout=600
