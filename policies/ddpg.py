@@ -97,6 +97,12 @@ def resolve_fast_path(mode, hidden):
     return 'bf16' if min(int(h) for h in hidden) >= 128 and cpu_has_fast_bf16() else 'fp32'
 
 
+def print_update_path(algo, resolved, configured):
+    """The line `detctl train` starts with: which update implementation `fast_path` resolved to."""
+    what = {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[resolved]
+    print('[detctl] %s update: %s (fast_path=%s; off = plain autograd)' % (algo, what, configured), file=sys.stderr)
+
+
 class DDPG:
     """Networks, optimisers and the update step. The env loop lives in `train` below."""
 
@@ -392,9 +398,7 @@ def train(cfg, on_step=None):
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)
     agent = DDPG(obs_dim, act_dim, low, high, cfg)
-    print('[detctl] %s update: %s (fast_path=%s; off = plain autograd)' % (
-        cfg['algo'], {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[
-            agent.fast_path], cfg['fast_path']), file=sys.stderr)
+    print_update_path(cfg['algo'], agent.fast_path, cfg['fast_path'])
     buffer = ReplayBuffer(min(cfg['buffer_size'], cfg['total_steps']), obs_dim, act_dim, seed=seed + 1)
     step, episode, wall0 = 0, 0, 0.0
     obs, _ = env.reset(seed=seed)

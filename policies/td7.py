@@ -33,7 +33,7 @@ from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.config import check_config, option
 from policies.cpu import flush_denormals, set_training_threads
-from policies.ddpg import FAST_PATHS, check_start_inputs, resolve_fast_path, start_checkpoint
+from policies.ddpg import FAST_PATHS, check_start_inputs, print_update_path, resolve_fast_path, start_checkpoint
 from policies.action_history import widen_inputs, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
@@ -409,6 +409,7 @@ def train(cfg, on_step=None):
     torch.manual_seed(hp.seed)
     np_rng = np.random.default_rng(hp.seed)
     agent = TD7(obs_dim, act_dim, low, high, hp)
+    print_update_path('td7', agent.fast_path, hp.fast_path)
     rule = CheckpointRule(hp.checkpoint_episodes, hp.checkpoint_switch_updates, hp.checkpoint_reset_weight)
     buffer = LAPReplay(min(hp.buffer_size, hp.total_steps), obs_dim, act_dim, seed=hp.seed + 1, prioritized=hp.lap)
     step, episode, wall0 = 0, 0, 0.0

@@ -109,6 +109,7 @@ def test_td7_solves_inverted_pendulum_from_the_cli(tmp_path):
     r = _detctl('train', '--algo', 'td7', '--env', 'InvertedPendulum-v5', '--run-dir', run, '--no-progress',
                 '--set', 'save_replay=false', '--set', 'tensorboard=false')
     assert r.returncode == 0, r.stderr[-3000:]
+    assert '[detctl] td7 update: fast fp32 (fast_path=auto' in r.stderr     # small nets: the fused fp32 update
     m = json.load(open(os.path.join(run, 'final', 'manifest.json')))
     assert m['algo'] == 'td7' and all(m['config'][k] for k in ('sale', 'lap', 'value_clipping', 'policy_checkpoints'))
     assert m['eval']['mean'] >= 950, m['eval']
