@@ -307,7 +307,7 @@ def test_kill9_of_the_trainer_fleet_waits_restart_resumes_nothing_twice(fleet):
     assert persisted == state0['inserted'] and keys[:persisted] == keys0, (persisted, state0['inserted'])
     count = collections.Counter(keys)
     assert max(count.values()) == 1 and len(keys) == state['inserted'], 'a transition is in replay twice'
-    lost = 0
+    lost = published = 0
     for s in SOURCES:
         st = state['sources'][s]
         rows = fleet.rows(s, st['session'])
@@ -317,7 +317,9 @@ def test_kill9_of_the_trainer_fleet_waits_restart_resumes_nothing_twice(fleet):
         assert absent == st['missing'], (s, absent, st)
         assert st['received'] + st['missing'] + st['before_join'] == st['published'], (s, st)
         lost += st['missing']
-    FIGURES['kill9_trainer'] = {'lost': lost, 'persisted_replay': persisted, 'recover_s': round(recover, 2),
+        published += st['published']
+    FIGURES['kill9_trainer'] = {'lost': lost, 'published': published, 'persisted_replay': persisted,
+                                'recover_s': round(recover, 2),
                                 'killed_to_restart_s': round(restart - killed, 2)}
 
 
