@@ -40,7 +40,7 @@ from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
 from policies.networks import build_network
-from policies.networks_discrete import body_spec
+from policies.networks_discrete import MLPBody, body_spec
 from policies.schedules import linear_schedule
 
 
@@ -138,6 +138,7 @@ class DQN:
         # slower on zeros (the second moments of dead units), so the fused step is 6-13x faster for the
         # Nature CNN's 1.6M-weight FC layer (1.1 vs 6-14 ms). Same Adam up to rounding.
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
+        self.plan = q_numpy_plan(self.q)   # greedy actions of an MLP Q-net in numpy (views of q's parameters)
         self.updates = 0
         self.last = {}
         self.amp_bf16 = resolve_amp_bf16(cfg['amp_bf16'])
@@ -184,6 +185,8 @@ class DQN:
 
     @torch.inference_mode()
     def greedy(self, obs):
+        if self.plan is not None:
+            return int(np.argmax(q_numpy_values(self.plan, obs)))
         return int(self.q(torch.as_tensor(obs).unsqueeze(0)).argmax(dim=1)[0])
 
     def tensors(self):
@@ -194,11 +197,50 @@ class DQN:
         ckpt.load_module_from(tensors, 'q_target', self.q_target, source)
 
 
+def q_numpy_plan(q):
+    """An MLP-bodied Q-network as float32 numpy views of its parameters (sharing their memory, so the updates,
+    made in place, are seen): (body [(W, b)], activation, input scale, {stream: [(W, b)]}); None for a CNN body
+    or non-fp32 parameters (torch runs those). At batch 1 torch's per-op dispatch costs more than the
+    arithmetic of a 256-256 MLP, as for the served actors (policies/actor.py)."""
+    body = q.body
+    if not isinstance(body, MLPBody) or any(p.dtype != torch.float32 or p.device.type != 'cpu'
+                                            for p in q.parameters()):
+        return None
+    linears = lambda m: [(l.weight.detach().numpy(), l.bias.detach().numpy())
+                         for l in ([m] if isinstance(m, torch.nn.Linear) else m) if isinstance(l, torch.nn.Linear)]
+    activation = 'tanh' if any(isinstance(m, torch.nn.Tanh) for m in body.net) else 'relu'
+    heads = {'value': q.value, 'advantage': q.advantage} if q.dueling else {'q': q.q}
+    return (linears(body.net), activation, np.float32(body.input_scale),
+            {name: linears(m) for name, m in heads.items()})
+
+
+def q_numpy_values(plan, obs):
+    """QNetwork.forward for one observation, in float32 numpy: Q(s, .) for every action."""
+    body, activation, scale, heads = plan
+    h = np.asarray(obs).astype(np.float32).ravel() * scale
+    for W, b in body:
+        h = W @ h + b
+        h = np.tanh(h) if activation == 'tanh' else np.maximum(h, 0.0)
+
+    def stream(layers):
+        x = h
+        for i, (W, b) in enumerate(layers):
+            x = W @ x + b
+            if i < len(layers) - 1:   # a head's hidden layer is ReLU (networks_discrete._stream)
+                x = np.maximum(x, 0.0)
+        return x
+    if 'q' in heads:
+        return stream(heads['q'])
+    advantage = stream(heads['advantage'])
+    return stream(heads['value']) + advantage - advantage.mean()
+
+
 class QPolicy:
     """Served/evaluated policy: argmax Q, with probability `epsilon` a uniform action from a seeded RNG."""
 
     def __init__(self, q, n_actions, epsilon=0.0, seed=0, manifest=None):
         self.q = q.eval()
+        self.plan = q_numpy_plan(q)
         self.n_actions = n_actions
         self.epsilon = float(epsilon)
         self.rng = np.random.default_rng(seed)
@@ -208,6 +250,8 @@ class QPolicy:
     def act(self, obs):
         if self.epsilon > 0 and self.rng.random() < self.epsilon:
             return np.int64(self.rng.integers(self.n_actions))
+        if self.plan is not None:
+            return np.int64(np.argmax(q_numpy_values(self.plan, obs)))
         return np.int64(self.q(torch.as_tensor(np.asarray(obs)).unsqueeze(0)).argmax(dim=1)[0])
 
 

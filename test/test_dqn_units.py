@@ -67,6 +67,32 @@ def test_dueling_network_equals_streams():
     assert torch.allclose(net(x), v + adv - adv.mean(1, keepdim=True))
 
 
+@pytest.mark.parametrize('dueling', [False, True], ids=['plain', 'dueling'])
+@pytest.mark.parametrize('body', [{'head_hidden': 0},
+                                  {'head_hidden': 16, 'activation': 'tanh', 'input_scale': 1 / 255}],
+                         ids=['relu', 'tanh-scaled-head'])
+def test_numpy_greedy_forward_equals_the_network_and_follows_its_updates(dueling, body):
+    import numpy as np
+    from policies.dqn import QPolicy, q_numpy_plan, q_numpy_values
+    torch.manual_seed(0)
+    net = build_network({'type': 'q_network', 'body': 'mlp', 'in_dim': 6, 'hidden': [32, 24], 'n_actions': 4,
+                         'dueling': dueling, **body})
+    x = torch.randn(64, 6) * 40
+    policy = QPolicy(net, 4)
+    for _ in range(2):   # before and after an optimiser step, made in place on the parameters the plan views
+        want = net(x).detach().numpy()
+        got = np.stack([q_numpy_values(policy.plan, row) for row in x.numpy()])
+        assert np.allclose(got, want, rtol=1e-5, atol=1e-5)
+        assert [int(policy.act(row)) for row in x.numpy()] == list(want.argmax(1))
+        opt = torch.optim.Adam(net.parameters(), lr=0.1)
+        net(x).pow(2).mean().backward()
+        opt.step()
+    cnn = build_network({'type': 'q_network', 'body': 'cnn', 'in_channels': 4, 'size': 84, 'channels': [8, 8, 8],
+                         'kernels': [8, 4, 3], 'strides': [4, 2, 1], 'n_actions': 6, 'dueling': False,
+                         'head_hidden': 0})
+    assert q_numpy_plan(cnn) is None and q_numpy_plan(net.to(torch.float64)) is None   # torch runs these
+
+
 def test_nature_cnn_shapes_uint8_in():
     net = build_network({'type': 'q_network', 'body': 'cnn', 'in_channels': 4, 'size': 84, 'channels': [32, 64, 64],
                          'kernels': [8, 4, 3], 'strides': [4, 2, 1], 'n_actions': 6, 'dueling': False,
