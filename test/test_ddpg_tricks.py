@@ -53,8 +53,13 @@ def test_linear_schedule():
     assert linear_schedule(0.4, 0.1, 100, 1000) == pytest.approx(0.1)
 
 
-def _agent(algo, **over):
-    cfg = load_config(algo, 'InvertedPendulum-v5', sets=['hidden=[16,16]'] + ['%s=%s' % kv for kv in over.items()])
+# Each trick on both update paths: the readable autograd update and the fused one `fast_path: auto` picks.
+PATHS = pytest.mark.parametrize('path', ['off', 'fp32'])
+
+
+def _agent(algo, path, **over):
+    sets = ['hidden=[16,16]', 'fast_path=%s' % path] + ['%s=%s' % kv for kv in over.items()]
+    cfg = load_config(algo, 'InvertedPendulum-v5', sets=sets)
     torch.manual_seed(0)
     return DDPG(4, 1, np.array([-3.0]), np.array([3.0]), cfg), cfg
 
@@ -74,8 +79,9 @@ def _same(a, b):
     return all(torch.equal(x, y) for x, y in zip(a, b))
 
 
-def test_delayed_policy_updates_actor_every_d():
-    agent, _ = _agent('td3', policy_delay=3)
+@PATHS
+def test_delayed_policy_updates_actor_every_d(path):
+    agent, _ = _agent('td3', path, policy_delay=3)
     a0 = _params(agent.actor)
     c0 = _params(agent.critic1)
     agent.update(_batch(seed=1))
@@ -88,8 +94,9 @@ def test_delayed_policy_updates_actor_every_d():
     assert agent.actor_updates == 1 and agent.critic_updates == 3
 
 
-def test_hard_sync_every_c_and_not_before():
-    agent, _ = _agent('ddpg', hard_sync_every=4, policy_delay=1)
+@PATHS
+def test_hard_sync_every_c_and_not_before(path):
+    agent, _ = _agent('ddpg', path, hard_sync_every=4, policy_delay=1)
     t0 = _params(agent.critic1_target)
     for i in range(3):
         agent.update(_batch(seed=i))
@@ -99,17 +106,19 @@ def test_hard_sync_every_c_and_not_before():
     assert _same(_params(agent.actor), _params(agent.actor_target))
 
 
-def test_soft_sync_tau_each_actor_update():
-    agent, cfg = _agent('td3', policy_delay=1, tau=0.25, target_sync='soft')  # InvertedPendulum-v5.yaml syncs hard
+@PATHS
+def test_soft_sync_tau_each_actor_update(path):
+    agent, cfg = _agent('td3', path, policy_delay=1, tau=0.25, target_sync='soft')  # the profile syncs hard
     t0 = _params(agent.critic1_target)
     agent.update(_batch(seed=4))
     for t, b, s in zip(agent.critic1_target.parameters(), t0, agent.critic1.parameters()):
         assert torch.allclose(t, 0.75 * b + 0.25 * s, atol=1e-7)
 
 
-def test_update_target_matches_formula_with_twins_and_smoothing():
+@PATHS
+def test_update_target_matches_formula_with_twins_and_smoothing(path):
     """Recompute the TD target of one update by hand (same noise draw) and check the critic loss."""
-    agent, cfg = _agent('td3', smoothing_noise=0.3, smoothing_clip=0.4)
+    agent, cfg = _agent('td3', path, smoothing_noise=0.3, smoothing_clip=0.4)
     batch = _batch(seed=5)
     tgt_actor, c1t, c2t = (copy.deepcopy(m) for m in (agent.actor_target, agent.critic1_target, agent.critic2_target))
     c1, c2 = copy.deepcopy(agent.critic1), copy.deepcopy(agent.critic2)
@@ -125,8 +134,9 @@ def test_update_target_matches_formula_with_twins_and_smoothing():
     assert torch.allclose(agent.last['critic_loss'].detach(), want, rtol=1e-6)
 
 
-def test_ddpg_without_twins_has_single_critic_and_weight_decay():
-    agent, cfg = _agent('ddpg', critic_weight_decay=0.001)
+@PATHS
+def test_ddpg_without_twins_has_single_critic_and_weight_decay(path):
+    agent, cfg = _agent('ddpg', path, critic_weight_decay=0.001)
     assert agent.critic2 is None
     assert agent.critic_opt.param_groups[0]['weight_decay'] == 0.001
 

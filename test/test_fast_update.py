@@ -86,7 +86,7 @@ def test_fast_path_matches_plain_targets_losses_grads(precision, algo, over):
         for agent in (plain, fast):
             torch.manual_seed(100 + i)
             agent.update(batch)
-        # same TD targets and losses as the formula (and as the plain path, which the trick tests pin down)
+        # same TD targets and losses as the formula and as the plain path
         assert _rel(plain.last['critic_loss'].detach(), want) < 1e-5
         assert _rel(fast.last['critic_loss'], want) < tol['loss'], (i, precision)
         assert _rel(fast.last['q1'], plain.last['q1'].detach()) < tol['loss']

@@ -80,9 +80,10 @@ def test_lap_replay_saves_and_restores_its_priorities(tmp_path):
     assert np.array_equal(other.sample_indices(64), buf.sample_indices(64))
 
 
-def test_value_clipping_bounds_the_bootstrapped_value():
+@pytest.mark.parametrize('path', ['off', 'fp32'])   # the readable update and the fused one auto picks
+def test_value_clipping_bounds_the_bootstrapped_value(path):
     hp = check_config(td7.TD7Config, {'zs_dim': 8, 'enc_hidden': 8, 'actor_hidden': 8, 'critic_hidden': 8,
-                                      'batch_size': 16, 'target_update_every': 1000})
+                                      'batch_size': 16, 'target_update_every': 1000, 'fast_path': path})
     agent = td7.TD7(3, 1, np.array([-1.0]), np.array([1.0]), hp)
     with torch.no_grad():   # a target critic that says 1000 everywhere
         for b in agent.critic_target.biases:
