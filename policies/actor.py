@@ -36,8 +36,9 @@ def numpy_plan(network):
     return [tuple(x) for x in layers], view(network.action_scale), view(network.action_bias)
 
 
-def _linear(m):
-    view = lambda t: t.detach().numpy()  # a one-line view, shared memory with the parameter
+def linear_view(m):
+    """(W, b) of an nn.Linear as numpy views, sharing memory with the parameters."""
+    view = lambda t: t.detach().numpy()
     return view(m.weight), view(m.bias)
 
 
@@ -48,9 +49,9 @@ def td7_numpy_plan(network):
                                              for t in (*network.parameters(), *network.buffers())):
         return None
     enc = network.encoder
-    encoder = None if enc is None else [_linear(enc.zs1), _linear(enc.zs2), _linear(enc.zs3)]
+    encoder = None if enc is None else [linear_view(enc.zs1), linear_view(enc.zs2), linear_view(enc.zs3)]
     a = network.actor
-    actor = [_linear(a.l0), _linear(a.l1), _linear(a.l2), _linear(a.l3)]
+    actor = [linear_view(a.l0), linear_view(a.l1), linear_view(a.l2), linear_view(a.l3)]
     return encoder, actor, network.action_scale.numpy(), network.action_bias.numpy()
 
 
@@ -77,6 +78,18 @@ def td7_numpy_act(plan, x):
         np.maximum(h, 0.0, out=h)
     h = np.tanh(actor[3][0] @ h + actor[3][1])
     return (h * scale + bias).astype(np.float64)
+
+
+def numpy_layers(layers, h):
+    """[(W, b, activation)] applied in order to a float32 vector; activation 'relu', 'tanh' or None."""
+    for W, b, activation in layers:
+        h = W @ h
+        h += b
+        if activation == 'relu':
+            np.maximum(h, 0.0, out=h)   # NaN stays NaN (as torch.relu), so it is caught downstream
+        elif activation == 'tanh':
+            np.tanh(h, out=h)
+    return h
 
 
 class DeterministicActor:
@@ -110,15 +123,7 @@ class DeterministicActor:
             raise ValueError('observation has shape %s, actor expects (%d,)' % (x.shape, self.obs_dim))
         if self.plan is not None:
             layers, scale, bias = self.plan
-            h = x
-            for W, b, activation in layers:
-                h = W @ h
-                h += b
-                if activation == 'relu':
-                    np.maximum(h, 0.0, out=h)   # NaN stays NaN (as torch.relu), so it is caught downstream
-                elif activation == 'tanh':
-                    np.tanh(h, out=h)
-            return (h * scale + bias).astype(np.float64)
+            return (numpy_layers(layers, x) * scale + bias).astype(np.float64)
         if self.td7_plan is not None:
             return td7_numpy_act(self.td7_plan, x)
         with torch.inference_mode():

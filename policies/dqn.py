@@ -39,6 +39,7 @@ from policies.envs import make_eval_env  # noqa: F401 -- part of the algorithm m
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
+from policies.actor import linear_view, numpy_layers
 from policies.networks import build_network
 from policies.networks_discrete import MLPBody, body_spec
 from policies.schedules import linear_schedule
@@ -138,7 +139,7 @@ class DQN:
         # slower on zeros (the second moments of dead units), so the fused step is 6-13x faster for the
         # Nature CNN's 1.6M-weight FC layer (1.1 vs 6-14 ms). Same Adam up to rounding.
         self.opt = torch.optim.Adam(self.q.parameters(), lr=cfg['lr'], eps=cfg['adam_eps'], fused=True)
-        self.plan = q_numpy_plan(self.q)   # greedy actions of an MLP Q-net in numpy (views of q's parameters)
+        self.policy = QPolicy(self.q, spec['n_actions'])   # greedy actions (numpy for MLP Q-nets)
         self.updates = 0
         self.last = {}
         self.amp_bf16 = resolve_amp_bf16(cfg['amp_bf16'])
@@ -183,11 +184,8 @@ class DQN:
             return {}
         return {'loss': float(self.last['loss'].detach()), 'q_mean': float(self.last['q'].detach().mean())}
 
-    @torch.inference_mode()
     def greedy(self, obs):
-        if self.plan is not None:
-            return int(np.argmax(q_numpy_values(self.plan, obs)))
-        return int(self.q(torch.as_tensor(obs).unsqueeze(0)).argmax(dim=1)[0])
+        return int(self.policy.act(obs))
 
     def tensors(self):
         return {**ckpt.state_dict_prefixed('q', self.q), **ckpt.state_dict_prefixed('q_target', self.q_target)}
@@ -199,40 +197,33 @@ class DQN:
 
 def q_numpy_plan(q):
     """An MLP-bodied Q-network as float32 numpy views of its parameters (sharing their memory, so the updates,
-    made in place, are seen): (body [(W, b)], activation, input scale, {stream: [(W, b)]}); None for a CNN body
-    or non-fp32 parameters (torch runs those). At batch 1 torch's per-op dispatch costs more than the
-    arithmetic of a 256-256 MLP, as for the served actors (policies/actor.py)."""
+    made in place, are seen): (input scale, body layers, {stream: layers}), each layers list as
+    policies.actor.numpy_layers takes it; None for a CNN body or non-fp32 parameters (torch runs those). At
+    batch 1 torch's per-op dispatch costs more than the arithmetic of a 256-256 MLP, as for the served actors."""
     body = q.body
     if not isinstance(body, MLPBody) or any(p.dtype != torch.float32 or p.device.type != 'cpu'
                                             for p in q.parameters()):
         return None
-    linears = lambda m: [(l.weight.detach().numpy(), l.bias.detach().numpy())
-                         for l in ([m] if isinstance(m, torch.nn.Linear) else m) if isinstance(l, torch.nn.Linear)]
+
+    def layers(modules, hidden, last):
+        linears = [m for m in modules if isinstance(m, torch.nn.Linear)]
+        return [(*linear_view(m), hidden if i < len(linears) - 1 else last) for i, m in enumerate(linears)]
     activation = 'tanh' if any(isinstance(m, torch.nn.Tanh) for m in body.net) else 'relu'
-    heads = {'value': q.value, 'advantage': q.advantage} if q.dueling else {'q': q.q}
-    return (linears(body.net), activation, np.float32(body.input_scale),
-            {name: linears(m) for name, m in heads.items()})
+    streams = {'value': q.value, 'advantage': q.advantage} if q.dueling else {'q': q.q}
+    # a stream is one Linear or Linear-ReLU-Linear (networks_discrete._stream)
+    return (np.float32(body.input_scale), layers(body.net, activation, activation),
+            {name: layers(m if isinstance(m, torch.nn.Sequential) else [m], 'relu', None)
+             for name, m in streams.items()})
 
 
 def q_numpy_values(plan, obs):
     """QNetwork.forward for one observation, in float32 numpy: Q(s, .) for every action."""
-    body, activation, scale, heads = plan
-    h = np.asarray(obs).astype(np.float32).ravel() * scale
-    for W, b in body:
-        h = W @ h + b
-        h = np.tanh(h) if activation == 'tanh' else np.maximum(h, 0.0)
-
-    def stream(layers):
-        x = h
-        for i, (W, b) in enumerate(layers):
-            x = W @ x + b
-            if i < len(layers) - 1:   # a head's hidden layer is ReLU (networks_discrete._stream)
-                x = np.maximum(x, 0.0)
-        return x
-    if 'q' in heads:
-        return stream(heads['q'])
-    advantage = stream(heads['advantage'])
-    return stream(heads['value']) + advantage - advantage.mean()
+    scale, body, streams = plan
+    h = numpy_layers(body, np.asarray(obs).astype(np.float32).ravel() * scale)
+    if 'q' in streams:
+        return numpy_layers(streams['q'], h)
+    advantage = numpy_layers(streams['advantage'], h)
+    return numpy_layers(streams['value'], h) + advantage - advantage.mean()
 
 
 class QPolicy:
