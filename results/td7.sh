@@ -4,6 +4,7 @@
 # curves, on another machine). Two lanes, one per core, each in the
 # order the runs are wanted: a first seed on every env, then the ablation on HalfCheetah (TD7 without one
 # component each), then seeds 1-2 on Hopper and HalfCheetah.
+# THREADS=2 puts both cores on one run (one lane at a time).
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/td7.sh 1 >> ~/detctl-runs/logs/td7_lane1.log 2>&1 &
 #        RUNS_ROOT=$HOME/detctl-runs nohup results/td7.sh 2 >> ~/detctl-runs/logs/td7_lane2.log 2>&1 &
 set -u
@@ -21,7 +22,7 @@ run() {  # name env seed [args...]
     echo "== $env $name: done (committed in $evals; RERUN=1 trains it again)"; return
   fi
   echo "== $env $name ($(date -u +%H:%M))"
-  RUN_NAME=$name results/train.sh td7 "$env" "$seed" --set total_steps="$STEPS" --set threads=1 "$@"
+  RUN_NAME=$name results/train.sh td7 "$env" "$seed" --set total_steps="$STEPS" --set threads="${THREADS:-1}" "$@"
   # stopped before its end (SIGTERM, pause_at): the lane stops too, instead of starting its next run
   [ -d "$ROOT/$env/$name/final" ] || { echo "== $env $name stopped before $STEPS steps: lane ends"; exit 0; }
 }
