@@ -15,7 +15,7 @@ measured in the same invocation and thread count, fp32 and bf16, at the update's
 (256x400 @ 400x300) and at 2048^3 (peak).
 
 Ours runs with fast_path=off (the plain autograd update), fp32 (fused, fp32) and auto (what the CLI picks:
-bf16 on AMX CPUs). Needs:  .venv/bin/pip install --no-deps -r requirements-bench.txt
+bf16 on CPUs with AMX or AVX512-BF16). Needs:  .venv/bin/pip install --no-deps -r requirements-bench.txt
 Run:  .venv/bin/python benchmarks/bench_td3_hopper.py --threads 1 2 [--steps 3000] [--warmup 300]
 """
 import argparse
@@ -159,7 +159,7 @@ def child_ceiling(args):
         for label, (m, k, n), max_reps in (('shape', (BATCH, HIDDEN[0], HIDDEN[1]), 400),
                                            ('peak', (2048, 2048, 2048), 8)):
             if name == 'bf16' and label == 'peak' and not cpu_has_fast_bf16():
-                # Emulated bf16 (no AMX): one 2048^3 product took ~1 min on an AMD Zen 3 core. Not a ceiling.
+                # Emulated bf16: a 2048^3 product took ~1 min on an AMD Zen 3 core (AVX2). Not a ceiling.
                 out['bf16_peak_gflops'] = out['bf16_peak_cpu_gflops'] = None
                 continue
             a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
@@ -235,7 +235,7 @@ def main():
         everything['runs'][threads] = {'ceiling': ceil, **runs}
         # updates/s each throughput allows (None: not measured)
         c = {k[:-len('_gflops')]: (v * 1e9 / flops if v is not None else None) for k, v in ceil.items()}
-        # The ceiling is the faster dtype's: bf16 on CPUs with AMX, fp32 where bf16 is emulated.
+        # The ceiling is the faster dtype's: bf16 on CPUs with hardware bf16, fp32 where it is emulated.
         best = 'bf16' if c['bf16_shape_cpu'] >= c['fp32_shape_cpu'] else 'fp32'
         num = lambda x: 'n/a' if x is None else '%.0f' % x
         print('\n== %d thread(s) ==' % threads)

@@ -7,13 +7,15 @@ updates), one update per env step after `--learning-starts` uniform random steps
 both sides: the reference then trains every step, and the number of updates per env step is the same), the same
 torch thread count and the same number of env steps. Each run is its own subprocess.
 
-Ours runs twice: `ours` with the fast update path (policies/td7_fast.py; fp32 here, bf16 on AMX hosts, as
-fast_path=auto picks; at 2 threads its two-thread schedule, each op single-threaded) and `ours-plain` with the
-plain torch update (fast_path=off; at 2 threads torch's intra-op threads, as the reference).
+Ours runs twice: `ours` with the fast update path (policies/td7_fast.py; bf16 on CPUs with hardware bf16 --
+AMX or AVX512-BF16 -- else fp32, as fast_path=auto picks; at 2 threads its two-thread schedule, each op
+single-threaded) and `ours-plain` with the plain torch update (fast_path=off; at 2 threads torch's intra-op
+threads, as the reference).
 
 Reported per run: steady env steps/s (wall) and per CPU-second, update-only rate on a full buffer, and the
 update-only rate as a % of the fp32 matmul ceiling measured in the same invocation at the update's shapes
-(FLOPs counted by `update_flops`). Per-CPU-second figures are the ones to compare on a shared machine.
+(FLOPs counted by `update_flops`), and of the bf16 ceiling where the CPU has hardware bf16. Per-CPU-second
+figures are the ones to compare on a shared machine.
 
 Run:  .venv/bin/python benchmarks/bench_td7.py --reference /path/to/TD7 --threads 1 2 [--steps 1500] [--repeat 3]
 """
@@ -33,7 +35,7 @@ from bench_td3_hopper import _time_updates  # noqa: E402 -- the sibling benchmar
 
 ENV_ID = 'Hopper-v5'
 OBS, ACT, H, ZS, BATCH = 11, 3, 256, 256, 256
-# ours: the fast update path (fast_path=auto: fp32 here, bf16 on AMX hosts); ours-plain: the plain torch update
+# ours: the fast update path (fast_path=auto: bf16 where the CPU has it, else fp32); ours-plain: the plain torch update
 RUNS = ('reference', 'ours-plain', 'ours')
 
 
@@ -124,6 +126,7 @@ def child_ours(args, fast_path='auto'):
         td7.train(cfg, on_step=on_step)
     out = clock.report(args.steps)
     agent, buffer = seen['agent'], seen['buffer']
+    out['bf16'] = float(agent.fast_path == 'bf16')
     out['update_only_per_s'], out['update_only_per_cpu_s'] = _time_updates(lambda: agent.train_step(buffer),
                                                                             args.update_reps)
     # LAP's share: a draw and a priority write at 1M entries
@@ -143,19 +146,24 @@ def child_ours(args, fast_path='auto'):
 
 def child_ceiling(args):
     import torch
+    from policies.cpu import cpu_has_fast_bf16
     torch.set_num_threads(args.threads)
     out = {}
     shapes = {'hidden': (BATCH, H, H), 'critic_in': (BATCH, H + 2 * ZS, H)}
-    for label, (m, k, n) in shapes.items():
-        a, b = torch.randn(m, k), torch.randn(k, n)
-        torch.mm(a, b)
-        best_cpu = float('inf')
-        for _ in range(5):
-            c = time.process_time()
-            for _ in range(200):
-                torch.mm(a, b)
-            best_cpu = min(best_cpu, (time.process_time() - c) / 200 / args.threads)
-        out['fp32_%s_cpu_gflops' % label] = 2 * m * k * n / best_cpu / 1e9
+    # bf16 only where it runs in hardware: emulated, it is no ceiling (and takes minutes)
+    for dtype in ('fp32', 'bf16') if cpu_has_fast_bf16() else ('fp32',):
+        for label, (m, k, n) in shapes.items():
+            a, b = torch.randn(m, k), torch.randn(k, n)
+            if dtype == 'bf16':
+                a, b = a.bfloat16(), b.bfloat16()
+            torch.mm(a, b)
+            best_cpu = float('inf')
+            for _ in range(5):
+                c = time.process_time()
+                for _ in range(200):
+                    torch.mm(a, b)
+                best_cpu = min(best_cpu, (time.process_time() - c) / 200 / args.threads)
+            out['%s_%s_cpu_gflops' % (dtype, label)] = 2 * m * k * n / best_cpu / 1e9
     return out
 
 
@@ -218,21 +226,28 @@ def main():
         ceil, runs = _median(r['ceiling'] for r in rounds), {n: _median(r[n] for r in rounds) for n in RUNS}
         everything['runs'][threads] = {'ceiling': ceil, **runs, 'rounds': rounds}
         # the ceiling at the update's mix of shapes: the slower of its two product shapes (conservative)
-        ceiling_updates = min(ceil.values()) * 1e9 / flops
+        ceiling = {d: min(ceil['%s_%s_cpu_gflops' % (d, s)] for s in ('hidden', 'critic_in')) * 1e9 / flops
+                   for d in ('fp32', 'bf16') if '%s_hidden_cpu_gflops' % d in ceil}
         print('\n== %d thread(s) ==  fp32 matmul GFLOP/s per CPU-s (x threads): 256x256@256x256 %.0f, '
               '256x768@768x256 %.0f -> ceiling %.1f updates per CPU-s' % (
-                  threads, ceil['fp32_hidden_cpu_gflops'], ceil['fp32_critic_in_cpu_gflops'], ceiling_updates))
-        print('%-10s %8s %6s %9s %6s %9s %6s %10s %6s %7s' % (
-            'run', 'steps/s', 'x ref', 'st/cpu-s', 'x ref', 'upd/cpu-s', 'x ref', 'upd/s wall', '%ceil', 'LAP ms'))
+                  threads, ceil['fp32_hidden_cpu_gflops'], ceil['fp32_critic_in_cpu_gflops'], ceiling['fp32']))
+        if 'bf16' in ceiling:
+            print('   bf16 in hardware: matmul GFLOP/s per CPU-s 256x256@256x256 %.0f, 256x768@768x256 %.0f -> '
+                  'ceiling %.1f updates per CPU-s' % (ceil['bf16_hidden_cpu_gflops'], ceil['bf16_critic_in_cpu_gflops'],
+                                                     ceiling['bf16']))
+        print('%-15s %8s %6s %9s %6s %9s %6s %10s %6s %6s %7s' % (
+            'run', 'steps/s', 'x ref', 'st/cpu-s', 'x ref', 'upd/cpu-s', 'x ref', 'upd/s wall', '%fp32', '%bf16',
+            'LAP ms'))
         ref = runs['reference']
         for name in RUNS:
             r = runs[name]
-            pct = 100 * r['update_only_per_cpu_s'] * threads / ceiling_updates
-            print('%-10s %8.1f %5.2fx %9.1f %5.2fx %9.1f %5.2fx %10.1f %5.0f%% %7s' % (
-                name, r['steps_per_s'], r['steps_per_s'] / ref['steps_per_s'], r['steps_per_cpu_s'],
+            pct = {d: '%5.0f%%' % (100 * r['update_only_per_cpu_s'] * threads / c) for d, c in ceiling.items()}
+            label = name + (' [bf16]' if r.get('bf16') else ' [fp32]' if name == 'ours' else '')
+            print('%-15s %8.1f %5.2fx %9.1f %5.2fx %9.1f %5.2fx %10.1f %6s %6s %7s' % (
+                label, r['steps_per_s'], r['steps_per_s'] / ref['steps_per_s'], r['steps_per_cpu_s'],
                 r['steps_per_cpu_s'] / ref['steps_per_cpu_s'], r['update_only_per_cpu_s'],
-                r['update_only_per_cpu_s'] / ref['update_only_per_cpu_s'], r['update_only_per_s'], pct,
-                '%.2f' % r['lap_ms_at_1M'] if 'lap_ms_at_1M' in r else '-'))
+                r['update_only_per_cpu_s'] / ref['update_only_per_cpu_s'], r['update_only_per_s'], pct['fp32'],
+                pct.get('bf16', '-'), '%.2f' % r['lap_ms_at_1M'] if 'lap_ms_at_1M' in r else '-'))
         if args.repeat > 1:
             ratios = lambda n: [r[n]['steps_per_s'] / r['reference']['steps_per_s'] for r in rounds]
             print('steps/s x ref, per round: %s' % '; '.join(

@@ -80,14 +80,16 @@ def float_platform():
 
 
 def cpu_has_fast_bf16():
-    """True where bf16 matmuls run on AMX tiles (several times fp32's rate). Elsewhere torch emulates bf16:
-    a bf16-autocast Nature-CNN update measured ~10x slower than fp32 on an AMD AVX2 CPU."""
+    """True where bf16 matmuls run in hardware: AMX tiles, or AVX512-BF16's dot products (AMD Zen 4 and later,
+    Intel Cooper Lake and later). Elsewhere torch emulates bf16: a bf16-autocast Nature-CNN update measured ~10x
+    slower than fp32 on an AMD AVX2 CPU."""
     amx = getattr(torch.cpu, '_is_amx_tile_supported', lambda: False)()
-    return bool(amx) and torch.backends.mkldnn.is_available()
+    avx512_bf16 = getattr(torch.cpu, '_is_avx512_bf16_supported', lambda: False)()
+    return bool(amx or avx512_bf16) and torch.backends.mkldnn.is_available()
 
 
 def warn_slow_bf16(what):
     """An explicit bf16 choice is kept, but said to cost, on a CPU without hardware bf16."""
     if not cpu_has_fast_bf16():
-        print('[detctl] warning: %s on a CPU without AMX (%s): bf16 is emulated here and runs several times slower '
-              'than fp32; use auto' % (what, float_platform()), file=sys.stderr)
+        print('[detctl] warning: %s on a CPU without AMX or AVX512-BF16 (%s): bf16 is emulated here and runs '
+              'several times slower than fp32; use auto' % (what, float_platform()), file=sys.stderr)

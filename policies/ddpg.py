@@ -69,7 +69,7 @@ class DDPGConfig(ContinuousControlOptions):
     gradient_steps: int = option(1, 'updates each time it trains')
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
     keep_best: bool = option(True, 'run_dir/best: actor-only checkpoint of the best evaluation')
-    fast_path: str = option('auto', 'update implementation (policies/fast_update.py): auto = bf16 on AMX CPUs for '
+    fast_path: str = option('auto', 'update implementation (policies/fast_update.py): auto = bf16 on bf16 CPUs for '
                                     '>=128-unit nets, fp32-fused elsewhere; off = the plain autograd update',
                             choices=FAST_PATHS)
     pause_at: int = option(0, '>0: stop resumable at the first episode end at or after this env step')
@@ -84,7 +84,7 @@ CONFIG = DDPGConfig
 
 
 def resolve_fast_path(mode, hidden):
-    """`fast_path` config -> 'off' | 'fp32' | 'bf16'. auto: bf16 where the CPU multiplies bf16 on AMX and the
+    """`fast_path` config -> 'off' | 'fp32' | 'bf16'. auto: bf16 where the CPU multiplies bf16 in hardware and the
     layers are big enough for it to pay (>= 128 units), fp32-fused otherwise (small nets too: their update is
     per-op overhead, which the fused path removes)."""
     mode = {False: 'off', True: 'auto'}.get(mode, mode)  # YAML reads a bare `off` as false

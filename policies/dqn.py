@@ -84,7 +84,7 @@ class DQNConfig(AtariOptions, RunOptions):
     checkpoint_every: int = option(100_000, 'agent steps between resumable checkpoints')
     log_every: int = option(100, 'updates between logged losses')
     amp_bf16: Union[bool, str] = option(False, 'bf16 autocast updates with fp32 masters: true | false | auto '
-                                               '(only where the CPU has AMX)')
+                                               '(only where the CPU has hardware bf16)')
     stop_return: Optional[float] = option(None, "stop once an evaluation's mean reaches this")
 
 
@@ -115,7 +115,7 @@ def epsilon_at(cfg, step, games):
 
 def resolve_amp_bf16(value):
     """`amp_bf16` config (false | true | auto) -> whether updates run under bf16 autocast. auto: only where the
-    CPU has hardware bf16 (AMX); true elsewhere is kept but warned about (emulated bf16 is ~10x slower)."""
+    CPU has hardware bf16 (AMX or AVX512-BF16); true elsewhere is kept but warned about (emulated bf16 is slow)."""
     if value == 'auto':
         return cpu_has_fast_bf16()
     if not isinstance(value, bool):
@@ -170,8 +170,8 @@ class DQN:
         self.last = {'loss': loss, 'q': q_sa}
 
     def autocast(self):
-        # Optional bf16 mixed precision on CPU (weights, grads and Adam stay fp32): ~1.6x faster CNN updates on
-        # CPUs with AMX. Off by default: the reference numbers are fp32.
+        # Optional bf16 mixed precision on CPU (weights, grads and Adam stay fp32): faster CNN updates on
+        # CPUs with hardware bf16. Off by default: the reference numbers are fp32.
         return torch.autocast('cpu', dtype=torch.bfloat16, enabled=self.amp_bf16)
 
     @torch.no_grad()

@@ -10,7 +10,7 @@ targets, same losses, same trick flags, same RNG draws, same Adam) with:
 - twin critics (and their targets) as ONE batched matmul: their parameters are stacked into one tensor per
   layer and the nn.Module parameters become views into it, so optimisers, checkpoints and `act()` see the
   same fp32 tensors as before;
-- `precision='bf16'`: the hidden->hidden layers (~96 % of the FLOPs) multiply in bf16 (AMX) with fp32
+- `precision='bf16'`: the hidden->hidden layers (~96 % of the FLOPs) multiply in bf16 (AMX, AVX512-BF16) with fp32
   accumulation, from bf16 copies of the fp32 master weights, re-derived only after the masters changed
   (Adam step, target sync, checkpoint load); the first layer
   (observations, actions) and the last layer (Q values, actions) stay fp32, so Q targets and TD errors are

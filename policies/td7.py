@@ -68,7 +68,7 @@ class TD7Config(ContinuousControlOptions):
     actor_lr: float = option(3e-4, 'Adam learning rate of the actor')
     critic_hidden: int = option(256, 'hidden width of each critic')
     critic_lr: float = option(3e-4, 'Adam learning rate of the critics')
-    fast_path: str = option('auto', 'update implementation (policies/td7_fast.py): auto = bf16 on AMX CPUs for '
+    fast_path: str = option('auto', 'update implementation (policies/td7_fast.py): auto = bf16 on bf16 CPUs for '
                                     '>=128-unit nets, fp32-fused elsewhere; off = the plain autograd update',
                             choices=FAST_PATHS)
     # LAP

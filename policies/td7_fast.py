@@ -21,7 +21,7 @@ path's quantities (same targets, losses, priorities, clipping range, RNG draws a
   runs beside the critic target (it reads only the learning encoder; the targets read the fixed ones), and
   twin beside twin in the critic and actor steps (the sums over the twins stay on one thread, in twin
   order), so the bytes are the one-thread path's; small ops split over two threads gain little;
-- `precision='bf16'` (CPUs with AMX): the hidden->hidden products (f's and g's middle layers, the actor's and
+- `precision='bf16'` (CPUs with hardware bf16): the hidden->hidden products (f's and g's middle layers, the actor's and
   critics' middle layers) multiply in bf16 from bf16 copies of the fp32 masters, re-derived after anything
   changed the masters; the layers reading observations or actions, and those producing zs, zsa, actions and
   Q values, stay fp32, so embeddings, targets and TD errors are not rounded to bf16.

@@ -18,6 +18,7 @@ from policies import ddpg
 from policies.actor import load_actor
 from policies.checkpoint import load_checkpoint
 from policies.config import load_config
+from policies.cpu import cpu_has_fast_bf16
 from policies.ddpg import DDPG, resolve_fast_path
 
 TOL = {'fp32': dict(loss=1e-5, grad=1e-5), 'bf16': dict(loss=1e-2, grad=1e-1)}
@@ -116,8 +117,7 @@ def test_fast_fp32_soft_sync_is_the_plain_formula():
 
 
 def test_auto_resolution():
-    amx = getattr(torch.cpu, '_is_amx_tile_supported', lambda: False)()
-    assert resolve_fast_path('auto', [400, 300]) == ('bf16' if amx else 'fp32')
+    assert resolve_fast_path('auto', [400, 300]) == ('bf16' if cpu_has_fast_bf16() else 'fp32')
     assert resolve_fast_path('auto', [16, 16]) == 'fp32'         # small nets: bf16 would not pay
     assert resolve_fast_path(False, [400, 300]) == 'off'        # YAML reads a bare `off` as false
     assert resolve_fast_path('fp32', [16, 16]) == 'fp32'

@@ -120,7 +120,7 @@ def torch_threads():
 
 @pytest.mark.parametrize('precision,flags', [
     ('fp32', {}), ('fp32', {'sale': False}), ('fp32', {'lap': False}),
-    pytest.param('bf16', {}, marks=pytest.mark.skipif(not cpu_has_fast_bf16(), reason='bf16 emulated without AMX')),
+    pytest.param('bf16', {}, marks=pytest.mark.skipif(not cpu_has_fast_bf16(), reason='bf16 emulated on this CPU')),
 ], ids=['fp32', 'fp32_sale_off', 'fp32_lap_off', 'bf16'])
 def test_two_thread_fast_path_gives_the_one_thread_bytes(precision, flags, torch_threads):
     """threads: 2 runs the encoder step beside the critic target and twin beside twin, each op single-threaded:
@@ -186,7 +186,7 @@ def test_fast_path_resolution():
         load_config('td7', 'Hopper-v5', sets=['fast_path=fast'])
 
 
-@pytest.mark.skipif(not cpu_has_fast_bf16(), reason='bf16 runs emulated (slow) on CPUs without AMX')
+@pytest.mark.skipif(not cpu_has_fast_bf16(), reason='bf16 runs emulated (slow) on this CPU')
 def test_bf16_fast_path_tracks_the_plain_update():
     plain, fast = _agent('off'), _agent('bf16')
     buf_plain, buf_fast = _buffer(), _buffer()
