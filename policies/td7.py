@@ -259,7 +259,9 @@ class TD7:
         self.last['q1'] = q[:, 0]
 
     def losses(self):
-        out = {k: float(v.detach().mean()) for k, v in self.last.items()}
+        # a snapshot first: trainer_node reads these from its executor while the learner thread's update may
+        # still be adding keys (its first actor step)
+        out = {k: float(v.detach().mean()) for k, v in dict(self.last).items()}
         out['q_mean'] = out.pop('q1', float('nan'))
         return out
 
