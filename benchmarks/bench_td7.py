@@ -151,11 +151,10 @@ def child_ceiling(args):
     out = {}
     shapes = {'hidden': (BATCH, H, H), 'critic_in': (BATCH, H + 2 * ZS, H)}
     # bf16 only where it runs in hardware: emulated, it is no ceiling (and takes minutes)
-    for dtype in ('fp32', 'bf16') if cpu_has_fast_bf16() else ('fp32',):
+    dtypes = {'fp32': torch.float32, 'bf16': torch.bfloat16} if cpu_has_fast_bf16() else {'fp32': torch.float32}
+    for name, dtype in dtypes.items():
         for label, (m, k, n) in shapes.items():
-            a, b = torch.randn(m, k), torch.randn(k, n)
-            if dtype == 'bf16':
-                a, b = a.bfloat16(), b.bfloat16()
+            a, b = torch.randn(m, k).to(dtype), torch.randn(k, n).to(dtype)
             torch.mm(a, b)
             best_cpu = float('inf')
             for _ in range(5):
@@ -163,7 +162,7 @@ def child_ceiling(args):
                 for _ in range(200):
                     torch.mm(a, b)
                 best_cpu = min(best_cpu, (time.process_time() - c) / 200 / args.threads)
-            out['%s_%s_cpu_gflops' % (dtype, label)] = 2 * m * k * n / best_cpu / 1e9
+            out['%s_%s_cpu_gflops' % (name, label)] = 2 * m * k * n / best_cpu / 1e9
     return out
 
 

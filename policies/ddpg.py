@@ -97,6 +97,15 @@ def resolve_fast_path(mode, hidden):
     return 'bf16' if min(int(h) for h in hidden) >= 128 and cpu_has_fast_bf16() else 'fp32'
 
 
+def logged_losses(last):
+    """An update's `last` tensors (DDPG, TD7) as logging scalars; .item() only here, so updates never sync.
+    A snapshot first: trainer_node reads them from its executor while the learner thread's update may still be
+    adding keys (its first actor step)."""
+    out = {k: float(v.detach().mean()) for k, v in dict(last).items()}
+    out['q_mean'] = out.pop('q1', float('nan'))
+    return out
+
+
 def print_update_path(algo, resolved, configured):
     """The line `detctl train` starts with: which update implementation `fast_path` resolved to."""
     what = {'off': 'plain fp32 autograd', 'fp32': 'fast fp32', 'bf16': 'fast bf16 matmuls, fp32 masters'}[resolved]
@@ -193,12 +202,7 @@ class DDPG:
         self.last['q1'] = q1
 
     def losses(self):
-        """Scalars for logging; .item() only here so the update itself never syncs."""
-        # a snapshot first: trainer_node reads these from its executor while the learner thread's update may
-        # still be adding keys (its first actor step)
-        out = {k: float(v.detach().mean()) for k, v in dict(self.last).items()}
-        out['q_mean'] = out.pop('q1', float('nan'))
-        return out
+        return logged_losses(self.last)
 
     def act(self, obs):
         """The current actor's deterministic action (float64), as `detctl eval` would compute it."""

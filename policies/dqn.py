@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from policies import atari
+from policies.actor import linear_view, numpy_layers
 from policies.atari import AtariOptions
 from policies import checkpoint as ckpt
 from policies import stop_signal
@@ -39,7 +40,6 @@ from policies.envs import make_eval_env  # noqa: F401 -- part of the algorithm m
 from policies.evaluate import evaluate
 from policies.frame_replay import FrameReplay
 from policies.logger import RunLogger
-from policies.actor import linear_view, numpy_layers
 from policies.networks import build_network
 from policies.networks_discrete import MLPBody, body_spec
 from policies.schedules import linear_schedule

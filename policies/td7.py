@@ -33,7 +33,8 @@ from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.config import check_config, option
 from policies.cpu import flush_denormals, set_training_threads
-from policies.ddpg import FAST_PATHS, check_start_inputs, print_update_path, resolve_fast_path, start_checkpoint
+from policies.ddpg import (FAST_PATHS, check_start_inputs, logged_losses, print_update_path, resolve_fast_path,
+                           start_checkpoint)
 from policies.action_history import widen_inputs, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
                            make_training_env)
@@ -259,11 +260,7 @@ class TD7:
         self.last['q1'] = q[:, 0]
 
     def losses(self):
-        # a snapshot first: trainer_node reads these from its executor while the learner thread's update may
-        # still be adding keys (its first actor step)
-        out = {k: float(v.detach().mean()) for k, v in dict(self.last).items()}
-        out['q_mean'] = out.pop('q1', float('nan'))
-        return out
+        return logged_losses(self.last)
 
     def explore(self, obs, np_rng):
         """Live policy + Gaussian noise, in [-1, 1] (normalised action units)."""
