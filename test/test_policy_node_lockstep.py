@@ -125,10 +125,11 @@ def test_hot_reload_mid_episode_no_missed_command_corrupt_refused(tmp_path_facto
     b = ckpt_for(tmp_path_factory, 'Hopper-v5', seed=1)
     actor_a, actor_b = load_actor(a), load_actor(b)
     spec = actor_a.manifest['action_spec']
-    # no early termination: one long episode to reload in the middle of
+    # no early termination and no step limit: one episode to reload in the middle of, however slowly the
+    # reloads go (with Hopper's 1000-step limit a slow host could end it before the new actor had 100 steps)
     probe = EpisodeProbe(transitions=True)
     policy, bridge, probe = run_lockstep(a, 'Hopper-v5', 0, str(tmp_path), {'terminate_when_unhealthy': False},
-                                         {'diagnostics_period': 0.2}, probe=probe)
+                                         {'diagnostics_period': 0.2}, {'max_episode_steps': 1_000_000}, probe=probe)
     try:
         assert probe.spin_until(lambda: len(probe.transitions) >= 150 or not bridge.alive(), 60)
         assert len(probe.transitions) >= 150, bridge.text()
@@ -148,7 +149,8 @@ def test_hot_reload_mid_episode_no_missed_command_corrupt_refused(tmp_path_facto
         assert probe.call(probe.reload, Trigger.Request()).success  # the reload service: refused as well
         assert probe.spin_until(lambda: probe.diag.get('reload_failures') == '2', 20), probe.diag
         n = len(probe.transitions)
-        assert probe.spin_until(lambda: len(probe.transitions) >= n + 100 or probe.episodes, 60)
+        assert probe.spin_until(lambda: len(probe.transitions) >= n + 100, 60), bridge.text()
+        assert not probe.episodes, probe.episodes
     finally:
         bridge_log = bridge.text()
         bridge.stop()
