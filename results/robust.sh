@@ -29,12 +29,15 @@
 #   HalfCheetah-v5-finetuned: the HalfCheetah-v5 randomisation and action history, started (init_from) from
 #                   the nominal TD7 run without value clipping (results/td7.sh 1, td7-noclip-s0: 15750 nominal,
 #                   19 % under a 1-step delay; FROM= names another) with its settings; 200k steps
+#   HalfCheetah-v5-finetuned-seeing: that run's 90k checkpoint (51 % under a 1-step delay) reading its last
+#                   observation from there (observation_history 1, zero weights at the start): with it the actor
+#                   can tell whether the last step was driven by its last command, i.e. which delay it is in
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
-HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned"
+HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing"
 ROOT=${RUNS_ROOT:-runs/results}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
@@ -71,5 +74,9 @@ case ${1:?the first argument must be one of $CASES} in
                --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
                --set 'randomize={action_delay: [0, 1]}' --set action_history=1 \
                --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-noclip-s0/final}" ;;
+  HalfCheetah-v5-finetuned-seeing) RUN_NAME=td7-dr-finetuned-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 \
+               --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
+               --set 'randomize={action_delay: [0, 1]}' --set action_history=1 --set observation_history=1 \
+               --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-finetuned-s0/stopped-90000}" ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
