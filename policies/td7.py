@@ -77,7 +77,8 @@ class TD7Config(ContinuousControlOptions):
     lap_min_priority: float = option(1.0, 'priority floor; also the Huber loss knee')
     # policy checkpoints
     checkpoint_episodes: int = option(20, 'episodes a policy is assessed on once updates reach the switch')
-    checkpoint_switch_updates: int = option(750_000, 'updates before switching from 1 assessed episode to many')
+    checkpoint_switch_updates: int = option(750_000, 'updates before switching from 1 assessed episode to many '
+                                                     '(0: many from the start)')
     checkpoint_reset_weight: float = option(0.9, 'the best minimum return is scaled by this at the switch')
     # bookkeeping
     save_replay: bool = option(True, 'keep the replay (and its priorities) in resumable checkpoints')
@@ -106,7 +107,9 @@ class CheckpointRule:
         self.episodes_after_switch = int(episodes_after_switch)
         self.switch_updates = int(switch_updates)
         self.reset_weight = float(reset_weight)
-        self.episodes = 1
+        # switch_updates 0: many episodes from the first assessment on (a first one-episode checkpoint would set
+        # the bar on one draw, e.g. of a randomised world's easiest case)
+        self.episodes = self.episodes_after_switch if self.switch_updates <= 0 else 1
         self.assessed_episodes = 0
         self.assessed_steps = 0
         self.min_return = math.inf

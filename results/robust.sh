@@ -32,12 +32,17 @@
 #   HalfCheetah-v5-finetuned-seeing: that run's 90k checkpoint (51 % under a 1-step delay) reading its last
 #                   observation from there (observation_history 1, zero weights at the start): with it the actor
 #                   can tell whether the last step was driven by its last command, i.e. which delay it is in
+#   HalfCheetah-v5-finetuned-assessed: the fine-tuned HalfCheetah's 97k checkpoint, its policy checkpoints assessed
+#                   on 10 episodes from the first update (checkpoint_switch_updates 0): a one-episode assessment
+#                   under a random delay keeps whichever policy drew delay 0 and scored highest, never the one
+#                   whose worst delay is best
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
-HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing"
+HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
+HalfCheetah-v5-finetuned-assessed"
 ROOT=${RUNS_ROOT:-runs/results}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
@@ -78,5 +83,10 @@ case ${1:?the first argument must be one of $CASES} in
                --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
                --set 'randomize={action_delay: [0, 1]}' --set action_history=1 --set observation_history=1 \
                --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-finetuned-s0/stopped-90000}" ;;
+  HalfCheetah-v5-finetuned-assessed) RUN_NAME=td7-dr-finetuned-assessed-s0 exec results/train.sh td7 HalfCheetah-v5 0 \
+               --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
+               --set 'randomize={action_delay: [0, 1]}' --set action_history=1 \
+               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 \
+               --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-finetuned-s0/stopped-97000}" ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac

@@ -120,6 +120,12 @@ def test_checkpoint_rule_on_a_scripted_sequence_of_returns():
     assert rule.episode_end(10, 30.0) == (False, 0)
     assert rule.episode_end(20, 9.0) == (False, 30)         # min 9 < 11: assessment ends early, not kept
     assert rule.assessed_episodes == 0 and rule.min_return == math.inf
+    # switch at 0 updates: the first assessment already takes all its episodes, and its minimum is the bar
+    rule = td7.CheckpointRule(episodes_after_switch=3, switch_updates=0, reset_weight=0.9)
+    assert rule.episode_end(10, 20.0) == (False, 0) and rule.episode_end(10, 7.0) == (False, 0)
+    assert rule.episode_end(10, 15.0) == (True, 30) and rule.best_min_return == 7.0
+    rule.before_update(0)
+    assert rule.episodes == 3 and math.isclose(rule.best_min_return, 7.0 * 0.9)
 
 
 def test_td7_config_is_typed_and_written_once():
