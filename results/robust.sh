@@ -27,7 +27,7 @@
 #                   the HalfCheetah-v5 run's 390k checkpoint (results/snapshot.sh; FROM= names another),
 #                   which holds the 1-step delay but falls short on the nominal env; 300k steps
 #   HalfCheetah-v5-finetuned: the HalfCheetah-v5 randomisation and action history, started (init_from) from
-#                   the nominal TD7 run without value clipping (results/td7.sh 1, td7-noclip-s0: 15750 nominal,
+#                   the nominal TD7 run without value clipping (results/td7.sh 1, td7-noclip-s0: 15750 in detctl eval,
 #                   19 % under a 1-step delay; FROM= names another) with its settings; 200k steps
 #   HalfCheetah-v5-finetuned-seeing: that run's 90k checkpoint (51 % under a 1-step delay) reading its last
 #                   observation from there (observation_history 1, zero weights at the start): with it the actor
