@@ -44,6 +44,11 @@ Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing
 HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
 HalfCheetah-v5-finetuned-assessed"
 ROOT=${RUNS_ROOT:-runs/results}
+cheetah_finetune() {  # run name, default start checkpoint (FROM= overrides), [--set ...]: TD7 fine-tunes under a 0-1 step delay
+  RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=200000 \
+    --set learning_starts=10000 --set value_clipping=false --set 'randomize={action_delay: [0, 1]}' \
+    --set action_history=1 "${@:3}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
+}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
@@ -75,18 +80,10 @@ case ${1:?the first argument must be one of $CASES} in
                --set threads=1 --set total_steps=300000 --set 'randomize={action_delay: [0, 1]}' \
                --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-s0/stopped-390000}" --set action_history=1 \
                --set observation_history=1 ;;
-  HalfCheetah-v5-finetuned) RUN_NAME=td7-dr-finetuned-s0 exec results/train.sh td7 HalfCheetah-v5 0 \
-               --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
-               --set 'randomize={action_delay: [0, 1]}' --set action_history=1 \
-               --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-noclip-s0/final}" ;;
-  HalfCheetah-v5-finetuned-seeing) RUN_NAME=td7-dr-finetuned-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 \
-               --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
-               --set 'randomize={action_delay: [0, 1]}' --set action_history=1 --set observation_history=1 \
-               --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-finetuned-s0/stopped-90000}" ;;
-  HalfCheetah-v5-finetuned-assessed) RUN_NAME=td7-dr-finetuned-assessed-s0 exec results/train.sh td7 HalfCheetah-v5 0 \
-               --set threads=1 --set total_steps=200000 --set learning_starts=10000 --set value_clipping=false \
-               --set 'randomize={action_delay: [0, 1]}' --set action_history=1 \
-               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 \
-               --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-finetuned-s0/stopped-97000}" ;;
+  HalfCheetah-v5-finetuned) cheetah_finetune td7-dr-finetuned-s0 td7-noclip-s0/final ;;
+  HalfCheetah-v5-finetuned-seeing) cheetah_finetune td7-dr-finetuned-seeing-s0 td7-dr-finetuned-s0/stopped-90000 \
+               --set observation_history=1 ;;
+  HalfCheetah-v5-finetuned-assessed) cheetah_finetune td7-dr-finetuned-assessed-s0 td7-dr-finetuned-s0/stopped-97000 \
+               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
