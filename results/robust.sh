@@ -36,18 +36,21 @@
 #                   on 10 episodes from the first update (checkpoint_switch_updates 0): a one-episode assessment
 #                   under a random delay keeps whichever policy drew delay 0 and scored highest, never the one
 #                   whose worst delay is best
+#   HalfCheetah-v5-finetuned-delayed: HalfCheetah-v5-finetuned with every training episode 1 step late (a fixed
+#                   world: a Markov one given the last command): the return a 1-step delay allows, and what the
+#                   actor trained for it scores on time (the nominal env, its training evaluations)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
 HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
-HalfCheetah-v5-finetuned-assessed"
+HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed"
 ROOT=${RUNS_ROOT:-runs/results}
-cheetah_finetune() {  # run name, default start checkpoint (FROM= overrides), [--set ...]: TD7 fine-tunes under a 0-1 step delay
+cheetah_finetune() {  # run name, default start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=200000 \
-    --set learning_starts=10000 --set value_clipping=false --set 'randomize={action_delay: [0, 1]}' \
-    --set action_history=1 "${@:3}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
+    --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
+    --set action_history=1 "${@:4}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
 }
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
@@ -80,10 +83,11 @@ case ${1:?the first argument must be one of $CASES} in
                --set threads=1 --set total_steps=300000 --set 'randomize={action_delay: [0, 1]}' \
                --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/td7-dr-s0/stopped-390000}" --set action_history=1 \
                --set observation_history=1 ;;
-  HalfCheetah-v5-finetuned) cheetah_finetune td7-dr-finetuned-s0 td7-noclip-s0/final ;;
+  HalfCheetah-v5-finetuned) cheetah_finetune td7-dr-finetuned-s0 td7-noclip-s0/final '[0, 1]' ;;
   HalfCheetah-v5-finetuned-seeing) cheetah_finetune td7-dr-finetuned-seeing-s0 td7-dr-finetuned-s0/stopped-90000 \
-               --set observation_history=1 ;;
+               '[0, 1]' --set observation_history=1 ;;
   HalfCheetah-v5-finetuned-assessed) cheetah_finetune td7-dr-finetuned-assessed-s0 td7-dr-finetuned-s0/stopped-97000 \
-               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
+               '[0, 1]' --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
+  HalfCheetah-v5-finetuned-delayed) cheetah_finetune td7-delay1-finetuned-s0 td7-noclip-s0/final 1 ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
