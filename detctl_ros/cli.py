@@ -95,11 +95,12 @@ def cmd_train(args):
 
 def _add_eval(sub):
     p = sub.add_parser('eval', help='evaluate a checkpoint with deterministic actions')
-    p.add_argument('checkpoint')
+    p.add_argument('checkpoint', help='an actor checkpoint (a run\'s best / final, or a shipped actor folder)')
     p.add_argument('--episodes', type=int, default=10)
     p.add_argument('--seed', type=int, default=0, help='episode i is reset with seed + i')
-    p.add_argument('--max-steps', type=int)
-    p.add_argument('--video', metavar='OUT.mp4')
+    p.add_argument('--max-steps', type=int, help='end each episode after this many steps (default: the env\'s limit)')
+    p.add_argument('--video', metavar='OUT.mp4',
+                   help='write the episodes as a video (offscreen: MUJOCO_GL=osmesa unless set)')
     p.add_argument('--json', action='store_true', help='print one JSON line with the returns')
     p.add_argument('--epsilon', type=float, help="DQN family: epsilon-greedy with this epsilon instead of the "
                    "checkpoint's eval_epsilon (0.05 on Atari; 0 = greedy)")

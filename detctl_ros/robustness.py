@@ -22,8 +22,8 @@ REPORTED_COUNTERS = ('steps', 'commands_received', 'period_overruns', 'steps_dro
 def add_parser(sub):
     p = sub.add_parser('robustness', help='evaluate an actor under observation noise, action delay, mass and '
                        'friction changes (and realtime over topics): table, CSV and plot')
-    p.add_argument('checkpoint')
-    p.add_argument('--episodes', type=int, default=5)
+    p.add_argument('checkpoint', help='an actor checkpoint (a run\'s best / final, or a shipped actor folder)')
+    p.add_argument('--episodes', type=int, default=5, help='episodes per row (perturbation)')
     p.add_argument('--seed', type=int, default=0, help='episode i is reset with seed + i, in every row')
     p.add_argument('--out', default=os.path.join('runs', 'robustness'),
                    help='folder for <env>.csv, <env>.md and <env>.png (default runs/robustness)')
