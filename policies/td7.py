@@ -337,6 +337,33 @@ def save_best(path, agent, hp, spec, step, episode, eval_result):
     return ckpt.save_checkpoint(path, tensors, _manifest(agent, hp, spec, step, episode, eval_result, True))
 
 
+def save_live_policy(src, dst):
+    """The policy a TD7 run acts with (its actor on the fixed encoder's zs, before exploration noise), taken from
+    the resumable checkpoint `src` and written to `dst` as a policy-only checkpoint that every consumer serves.
+    With policy checkpoints on, a run serves its checkpoint policy instead: this is the other candidate, worth
+    measuring where the checkpoint rule's assessment is noisy (training episodes under `randomize`)."""
+    tensors, manifest = ckpt.load_checkpoint(src)
+    if manifest.get('algo') != 'td7' or not manifest.get('resumable'):
+        raise ckpt.CheckpointError('%s: the live policy needs a resumable TD7 checkpoint (checkpoints/latest, '
+                                   'final or a stopped-* copy), not a policy-only one' % src)
+    live = {}
+    for name, t in tensors.items():
+        if name.startswith('actor.'):
+            live['policy.' + name] = t
+        elif name.startswith('fixed_encoder.state.'):
+            live['policy.encoder.' + name[len('fixed_encoder.state.'):]] = t
+        elif name in ('policy.action_bias', 'policy.action_scale'):
+            live[name] = t
+    served = {name for name in tensors if name.startswith('policy.')}
+    if set(live) != served:
+        raise ckpt.CheckpointError('%s: live policy tensors %s do not match the served policy\'s %s'
+                                   % (src, sorted(set(live) ^ served)[:4], sorted(served)[:4]))
+    # the periodic evaluation in the manifest measured the served policy, not this one
+    manifest = dict(manifest, resumable=False, eval=None, live_policy_of=os.path.abspath(src))
+    manifest.pop('files', None)
+    return ckpt.save_checkpoint(dst, live, manifest)
+
+
 def restore(path, agent, rule, np_rng, env, buffer=None):
     tensors, manifest = ckpt.load_checkpoint(path)
     if not manifest.get('resumable'):

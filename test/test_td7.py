@@ -202,3 +202,22 @@ def test_resume_continues_as_if_never_stopped(tmp_path, checkpoints, capsys):
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
     sa, sb = (json.load(open(os.path.join(p, 'train_state.json'))) for p in (full, resumed))
     assert sa['agent'] == sb['agent'] and sa['checkpoint_rule'] == sb['checkpoint_rule']
+
+
+@pytest.mark.parametrize('checkpoints', [False, True])
+def test_live_policy_is_the_actor_on_the_fixed_encoder(tmp_path, checkpoints):
+    final = td7.train(_tiny_cfg(str(tmp_path / 'run'), policy_checkpoints=checkpoints))
+    live = td7.save_live_policy(final, str(tmp_path / 'live'))
+    from safetensors.torch import load_file
+    src, out = (load_file(os.path.join(p, 'weights.safetensors')) for p in (final, live))
+    assert all(torch.equal(out['policy.' + k], v) for k, v in src.items() if k.startswith('actor.'))
+    assert all(torch.equal(out['policy.encoder.' + k[len('fixed_encoder.state.'):]], v)
+               for k, v in src.items() if k.startswith('fixed_encoder.state.'))
+    manifest = json.load(open(os.path.join(live, 'manifest.json')))
+    assert manifest['resumable'] is False and manifest['eval'] is None
+    served, acting = load_actor(final), load_actor(live)
+    obs = np.linspace(-0.5, 0.5, 4)
+    if not checkpoints:   # the run serves its live policy: the copy is that policy, byte for byte
+        assert np.array_equal(served.act(obs), acting.act(obs))
+    with pytest.raises(td7.ckpt.CheckpointError, match='resumable TD7 checkpoint'):
+        td7.save_live_policy(live, str(tmp_path / 'again'))
