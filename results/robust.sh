@@ -47,8 +47,8 @@ Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing
 HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
 HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed"
 ROOT=${RUNS_ROOT:-runs/results}
-cheetah_finetune() {  # run name, default start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7
-  RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=200000 \
+cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
+  RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
     --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
     --set action_history=1 "${@:4}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
 }
