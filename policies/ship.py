@@ -23,8 +23,8 @@ def ship_actor(src, out, extra_manifest=None):
 
 def add_parser(sub):
     p = sub.add_parser('ship', help='write an actor-only copy of a checkpoint (small, for committing)')
-    p.add_argument('checkpoint')
-    p.add_argument('out')
+    p.add_argument('checkpoint', help="a checkpoint (a run's best / final / stopped-*): its served network is copied")
+    p.add_argument('out', help='the actor folder to write, e.g. results/actors/Hopper-v5 (replaced if present)')
     return p
 
 
