@@ -36,9 +36,10 @@
 #                   on 10 episodes from the first update (checkpoint_switch_updates 0): a one-episode assessment
 #                   under a random delay keeps whichever policy drew delay 0 and scored highest, never the one
 #                   whose worst delay is best
-#   HalfCheetah-v5-finetuned-delayed: HalfCheetah-v5-finetuned with every training episode 1 step late (a fixed
-#                   world: a Markov one given the last command): the return a 1-step delay allows, and what the
-#                   actor trained for it scores on time (the nominal env, its training evaluations)
+#   HalfCheetah-v5-finetuned-delayed: the assessed run's 230k checkpoint (its live policy: 15606 nominal, 68 %
+#                   under a 1-step delay), every training episode 1 step late from there: the random 0-1 delay
+#                   weighs both worlds alike and the nominal return keeps rising with the delayed one; this
+#                   moves the trade towards the delay (candidates every 10k measure both)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -88,6 +89,7 @@ case ${1:?the first argument must be one of $CASES} in
                '[0, 1]' --set observation_history=1 ;;
   HalfCheetah-v5-finetuned-assessed) cheetah_finetune td7-dr-finetuned-assessed-s0 td7-dr-finetuned-s0/stopped-97000 \
                '[0, 1]' --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
-  HalfCheetah-v5-finetuned-delayed) cheetah_finetune td7-delay1-finetuned-s0 td7-noclip-s0/final 1 ;;
+  HalfCheetah-v5-finetuned-delayed) cheetah_finetune td7-delay1-finetuned-s0 \
+               td7-dr-finetuned-assessed-s0/stopped-230000 1 ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
