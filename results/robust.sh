@@ -40,13 +40,17 @@
 #                   under a 1-step delay), every training episode 1 step late from there: the random 0-1 delay
 #                   weighs both worlds alike and the nominal return keeps rising with the delayed one; this
 #                   moves the trade towards the delay (candidates every 10k measure both)
+#   HalfCheetah-v5-finetuned-telling: the assessed run's 240k checkpoint reading its last two commands and its
+#                   last observation (action_history 2, observation_history 1, zero weights on the new inputs):
+#                   the step from o(t-1) to o(t) against a(t-1) and a(t-2) tells which delay drives it, so one
+#                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
 HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
-HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed"
+HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed, HalfCheetah-v5-finetuned-telling"
 ROOT=${RUNS_ROOT:-runs/results}
 cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
@@ -91,5 +95,8 @@ case ${1:?the first argument must be one of $CASES} in
                '[0, 1]' --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
   HalfCheetah-v5-finetuned-delayed) cheetah_finetune td7-delay1-finetuned-s0 \
                td7-dr-finetuned-assessed-s0/stopped-230000 1 ;;
+  HalfCheetah-v5-finetuned-telling) cheetah_finetune td7-dr-finetuned-telling-s0 \
+               td7-dr-finetuned-assessed-s0/stopped-240000 '[0, 1]' --set action_history=2 --set observation_history=1 \
+               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
