@@ -45,6 +45,7 @@
 #                   the step from o(t-1) to o(t) against a(t-1) and a(t-2) tells which delay drives it, so one
 #                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
+#        (STEPS=N before it: a HalfCheetah fine-tune's total env steps, 200k by default; rerun with more to extend)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
