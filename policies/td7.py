@@ -40,6 +40,7 @@ from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, mak
                            make_training_env)
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
+from policies.networks import build_network
 from policies.logger import RunLogger
 from policies.sale import Encoder, SaleActor, TD7Policy, TwinCritic, td7_policy_spec
 
@@ -346,22 +347,16 @@ def save_live_policy(src, dst):
     if manifest.get('algo') != 'td7' or not manifest.get('resumable'):
         raise ckpt.CheckpointError('%s: the live policy needs a resumable TD7 checkpoint (checkpoints/latest, '
                                    'final or a stopped-* copy), not a policy-only one' % src)
-    live = {}
-    for name, t in tensors.items():
-        if name.startswith('actor.'):
-            live['policy.' + name] = t
-        elif name.startswith('fixed_encoder.state.'):
-            live['policy.encoder.' + name[len('fixed_encoder.state.'):]] = t
-        elif name in ('policy.action_bias', 'policy.action_scale'):
-            live[name] = t
-    served = {name for name in tensors if name.startswith('policy.')}
-    if set(live) != served:
-        raise ckpt.CheckpointError('%s: live policy tensors %s do not match the served policy\'s %s'
-                                   % (src, sorted(set(live) ^ served)[:4], sorted(served)[:4]))
+    # the served policy's network (its sizes and action range), holding the live actor and, wired as in
+    # TD7.current_policy, the fixed state encoder; load_module_from checks every name and shape
+    live = build_network(manifest['networks']['policy'])
+    ckpt.load_module_from(tensors, 'actor', live.actor, src)
+    if live.encoder is not None:
+        ckpt.load_module_from(tensors, 'fixed_encoder.state', live.encoder, src)
     # the periodic evaluation in the manifest measured the served policy, not this one
     manifest = dict(manifest, resumable=False, eval=None, live_policy_of=os.path.abspath(src))
     manifest.pop('files', None)
-    return ckpt.save_checkpoint(dst, live, manifest)
+    return ckpt.save_checkpoint(dst, ckpt.state_dict_prefixed('policy', live), manifest)
 
 
 def restore(path, agent, rule, np_rng, env, buffer=None):
