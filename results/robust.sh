@@ -17,6 +17,9 @@
 #   Hopper-v5-finetuned-seeing: Hopper-v5-finetuned-sticky, and the actor also reads its last observation
 #                   (observation_history 1, zero weights at the start), which shows which past command drove
 #                   the last step: one change, measured against that run
+#   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
+#                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
+#                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
@@ -45,13 +48,14 @@
 #                   the step from o(t-1) to o(t) against a(t-1) and a(t-2) tells which delay drives it, so one
 #                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
-#        (STEPS=N before it: a HalfCheetah fine-tune's total env steps, 200k by default; rerun with more to extend)
+#        (STEPS=N before it: a TD7 fine-tune's total env steps, 200k by default; rerun with more to extend)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
-Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, HalfCheetah-v5 or
-HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned, HalfCheetah-v5-finetuned-seeing,
-HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed, HalfCheetah-v5-finetuned-telling"
+Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
+HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
+HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
+HalfCheetah-v5-finetuned-telling"
 ROOT=${RUNS_ROOT:-runs/results}
 cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
@@ -80,6 +84,11 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
+  Hopper-v5-td7-finetuned) RUN_NAME=td7-dr-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 --set threads=1 \
+               --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
+               --set 'randomize={action_delay: [0, 2], friction_scale: [1.0, 1.5], mass_scale: [0.75, 1.2]}' \
+               --set action_history=2 --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 \
+               --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
   HalfCheetah-v5-seeing) RUN_NAME=td7-dr-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
