@@ -9,11 +9,11 @@ checkpoint_every: 10000
 checkpoint_reset_weight: 0.9
 checkpoint_switch_updates: 0
 command: '/work/main/.venv/bin/detctl train --algo td7 --seed 0 --run-dir /root/detctl-runs/HalfCheetah-v5/td7-dr-finetuned-telling-s0
-  --no-progress --set checkpoint_every=10000 --set threads=1 --set total_steps=200000
+  --no-progress --set checkpoint_every=10000 --set threads=1 --set total_steps=600000
   --set learning_starts=10000 --set value_clipping=false --set randomize={action_delay:
   [0, 1]} --set action_history=1 --set action_history=2 --set observation_history=1
   --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 --set init_from=/root/detctl-runs/HalfCheetah-v5/td7-dr-finetuned-assessed-s0/stopped-240000
-  --env HalfCheetah-v5'
+  --resume /root/detctl-runs/HalfCheetah-v5/td7-dr-finetuned-telling-s0/checkpoints/latest'
 critic_hidden: 256
 critic_lr: 0.0003
 enc_hidden: 256
@@ -41,7 +41,7 @@ randomize:
   action_delay:
   - 0
   - 1
-resume: null
+resume: /root/detctl-runs/HalfCheetah-v5/td7-dr-finetuned-telling-s0/checkpoints/latest
 run_dir: /root/detctl-runs/HalfCheetah-v5/td7-dr-finetuned-telling-s0
 sale: true
 save_replay: true
@@ -51,6 +51,6 @@ target_noise_clip: 0.5
 target_update_every: 250
 tensorboard: true
 threads: 1
-total_steps: 200000
+total_steps: 600000
 value_clipping: false
 zs_dim: 256
