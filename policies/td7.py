@@ -40,8 +40,8 @@ from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, mak
                            make_training_env)
 from policies.evaluate import evaluate
 from policies.lap import LAPReplay, lap_huber, lap_priority
-from policies.networks import build_network
 from policies.logger import RunLogger
+from policies.networks import build_network
 from policies.sale import Encoder, SaleActor, TD7Policy, TwinCritic, td7_policy_spec
 
 

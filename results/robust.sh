@@ -57,6 +57,11 @@ HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfChee
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
 ROOT=${RUNS_ROOT:-runs/results}
+hopper_world() {  # friction range: the Hopper fine-tunes' randomisation
+  echo "randomize={action_delay: [0, 2], friction_scale: $1, mass_scale: [0.75, 1.2]}"
+}
+# TD7's policy checkpoints assessed on 10 episodes from the first update (not 1 until 750k updates)
+assessed=(--set checkpoint_switch_updates=0 --set checkpoint_episodes=10)
 cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
     --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
@@ -65,7 +70,7 @@ cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action del
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
-    --set "randomize={action_delay: [0, 2], friction_scale: $4, mass_scale: [0.75, 1.2]}" --set action_history=2 \
+    --set "$(hopper_world "$4")" --set action_history=2 \
     "${@:5}"
 }
 case ${1:?the first argument must be one of $CASES} in
@@ -86,8 +91,7 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) RUN_NAME=td7-dr-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 --set threads=1 \
                --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
-               --set 'randomize={action_delay: [0, 2], friction_scale: [1.0, 1.5], mass_scale: [0.75, 1.2]}' \
-               --set action_history=2 --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 \
+               --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
                --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
@@ -102,11 +106,11 @@ case ${1:?the first argument must be one of $CASES} in
   HalfCheetah-v5-finetuned-seeing) cheetah_finetune td7-dr-finetuned-seeing-s0 td7-dr-finetuned-s0/stopped-90000 \
                '[0, 1]' --set observation_history=1 ;;
   HalfCheetah-v5-finetuned-assessed) cheetah_finetune td7-dr-finetuned-assessed-s0 td7-dr-finetuned-s0/stopped-97000 \
-               '[0, 1]' --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
+               '[0, 1]' "${assessed[@]}" ;;
   HalfCheetah-v5-finetuned-delayed) cheetah_finetune td7-delay1-finetuned-s0 \
                td7-dr-finetuned-assessed-s0/stopped-230000 1 ;;
   HalfCheetah-v5-finetuned-telling) cheetah_finetune td7-dr-finetuned-telling-s0 \
                td7-dr-finetuned-assessed-s0/stopped-240000 '[0, 1]' --set action_history=2 --set observation_history=1 \
-               --set checkpoint_switch_updates=0 --set checkpoint_episodes=10 ;;
+               "${assessed[@]}" ;;
   *) echo "the first argument must be one of $CASES" >&2; exit 2 ;;
 esac
