@@ -20,6 +20,9 @@
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
+#   Hopper-v5-td7-friction1.3: TD7 from the same start on friction x 1.3 ground only: the first of two stages,
+#                   as the shipped Hopper-v5-dr took with TD3 (randomised from a nominal gait, the foot sinking
+#                   into sticky ground is rarely learnt); STEPS (200k)
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
@@ -53,6 +56,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
+Hopper-v5-td7-friction1.3,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -93,6 +97,9 @@ case ${1:?the first argument must be one of $CASES} in
                --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
                --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
                --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
+  Hopper-v5-td7-friction1.3) RUN_NAME=td7-friction1.3-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 \
+               --set threads=1 --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
+               --set 'randomize={friction_scale: [1.3, 1.3]}' --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
   HalfCheetah-v5-seeing) RUN_NAME=td7-dr-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
