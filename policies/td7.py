@@ -456,6 +456,7 @@ def train(cfg, on_step=None):
     from policies.ddpg import best_eval_mean
     best_mean = best_eval_mean(best_path)
     last_eval = None
+    checkpoint_step = -1   # the step of the last episode end that made a new checkpoint policy
     want_ckpt = False
 
     def evaluate_and_keep_best():
@@ -504,6 +505,7 @@ def train(cfg, on_step=None):
                 make, n = rule.episode_end(ep_len, ep_ret)
                 if make:
                     agent.make_checkpoint()
+                    checkpoint_step = step
                 train_burst(n)
             learning = learning or step >= hp.learning_starts
             ep_ret, ep_len = 0.0, 0
@@ -521,7 +523,9 @@ def train(cfg, on_step=None):
         if on_step is not None:
             on_step(step, agent, buffer)
 
-    final_eval = last_eval if last_eval is not None and last_eval['step'] == step else evaluate_and_keep_best()
+    # an evaluation of this step measured the served policy unless the episode end after it made a new checkpoint
+    fresh = last_eval is not None and last_eval['step'] == step and checkpoint_step < step
+    final_eval = last_eval if fresh else evaluate_and_keep_best()
     final = save(os.path.join(hp.run_dir, 'final'), agent, hp, spec, step, episode, np_rng, env, rule,
                  buffer if hp.save_replay else None, final_eval, wall_s=logger.wall())
     wall = time.time() - t_start

@@ -11,6 +11,8 @@ import torch
 from policies import td7
 from policies.actor import DeterministicActor, load_actor
 from policies.config import ConfigError, check_config, load_config
+from policies.envs import make_env
+from policies.evaluate import evaluate
 from policies.lap import LAPReplay, SumTree, lap_huber, lap_priority
 from policies.sale import TD7Policy, TwinCritic, avg_l1_norm
 
@@ -221,3 +223,18 @@ def test_live_policy_is_the_actor_on_the_fixed_encoder(tmp_path, checkpoints):
         assert np.array_equal(served.act(obs), acting.act(obs))
     with pytest.raises(td7.ckpt.CheckpointError, match='resumable TD7 checkpoint'):
         td7.save_live_policy(live, str(tmp_path / 'again'))
+
+
+def test_final_evaluation_measures_the_policy_it_saves(tmp_path, monkeypatch):
+    """Fixed-length episodes ending on an evaluation step: the checkpoint made at the last episode end, after
+    that step's evaluation, is evaluated again for the final manifest (not reported with the one before it)."""
+    monkeypatch.setattr(td7.CheckpointRule, 'episode_end', lambda self, length, ret: (True, length))
+    cfg = load_config('td7', 'Pendulum-v1', sets=[
+        'total_steps=1000', 'learning_starts=200', 'zs_dim=16', 'enc_hidden=16', 'actor_hidden=16',
+        'critic_hidden=16', 'batch_size=32', 'eval_every=500', 'eval_episodes=2', 'checkpoint_every=500',
+        'target_update_every=50', 'tensorboard=false', 'progress=false'])
+    cfg.update(run_dir=str(tmp_path / 'run'))
+    final = td7.train(cfg)
+    manifest = json.load(open(os.path.join(final, 'manifest.json')))
+    rets = evaluate(load_actor(final), make_env('Pendulum-v1'), 2, seed=cfg['seed'] + 10_000)
+    assert manifest['eval']['step'] == 1000 and manifest['eval']['mean'] == float(np.mean(rets))
