@@ -20,10 +20,10 @@ variants=(
   dr-seeing                 # ... reading its last observation too
   dr-seeing-finetuned       # ... started from the dr run
   drhist drhist-sticky      # ... reading its last commands; with friction moved up
-  friction1.3               # trained on friction x 1.3 only
+  friction1.3 friction1.3-finetuned  # trained on friction x 1.3 only; from another run's networks
   dr-finetuned drhist-finetuned  # randomised from another run's networks (init_from)
   dr-finetuned-seeing drhist-finetuned-seeing  # ... reading the last observation too
-  drhist-finetuned-sticky drhist-finetuned-wide  # ... with friction moved up; widened
+  drhist-finetuned-sticky dr-finetuned-sticky drhist-finetuned-wide  # ... with friction moved up; widened
   dr-finetuned-assessed     # ... policy checkpoints assessed on many episodes
   dr-finetuned-telling      # ... reading two commands and the last observation
   delay1-finetuned          # ... every episode one step late

@@ -23,6 +23,8 @@
 #   Hopper-v5-td7-friction1.3: TD7 from the same start on friction x 1.3 ground only: the first of two stages,
 #                   as the shipped Hopper-v5-dr took with TD3 (randomised from a nominal gait, the foot sinking
 #                   into sticky ground is rarely learnt); STEPS (200k)
+#   Hopper-v5-td7-finetuned-sticky: the second stage, Hopper-v5-td7-finetuned's world and settings started from
+#                   that run's 190k checkpoint (its live policy hops on friction x 1.3: 3595, nominal 3271)
 #   HalfCheetah-v5: TD7, its published settings, 600k steps; action delay 0-1 steps (held: 1-step delay), and
 #                   the actor reads its last command (action_history 1): a 50 ms control period late is a
 #                   large lag
@@ -56,7 +58,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
-Hopper-v5-td7-friction1.3,
+Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -66,10 +68,20 @@ hopper_world() {  # friction range: the Hopper fine-tunes' randomisation
 }
 # TD7's policy checkpoints assessed on 10 episodes from the first update (not 1 until 750k updates)
 assessed=(--set checkpoint_switch_updates=0 --set checkpoint_episodes=10)
-cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
+cheetah_hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides): TD7 in the randomised world, STEPS (200k)
+  RUN_NAME=$1 exec results/train.sh td7 Hopper-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
+    --set learning_starts=10000 --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
+    --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}"
+}
+finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
     --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
     --set action_history=1 "${@:4}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
+}
+hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides): TD7 in the randomised world, STEPS (200k)
+  RUN_NAME=$1 exec results/train.sh td7 Hopper-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
+    --set learning_starts=10000 --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
+    --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}"
 }
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
@@ -93,10 +105,9 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
-  Hopper-v5-td7-finetuned) RUN_NAME=td7-dr-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 --set threads=1 \
-               --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
-               --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
-               --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
+  Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final ;;
+  Hopper-v5-td7-finetuned-sticky) hopper_td7_finetune td7-dr-finetuned-sticky-s0 \
+               td7-friction1.3-finetuned-s0/stopped-190025 ;;
   Hopper-v5-td7-friction1.3) RUN_NAME=td7-friction1.3-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 \
                --set threads=1 --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
                --set 'randomize={friction_scale: [1.3, 1.3]}' --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
