@@ -68,12 +68,7 @@ hopper_world() {  # friction range: the Hopper fine-tunes' randomisation
 }
 # TD7's policy checkpoints assessed on 10 episodes from the first update (not 1 until 750k updates)
 assessed=(--set checkpoint_switch_updates=0 --set checkpoint_episodes=10)
-cheetah_hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides): TD7 in the randomised world, STEPS (200k)
-  RUN_NAME=$1 exec results/train.sh td7 Hopper-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
-    --set learning_starts=10000 --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
-    --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}"
-}
-finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
+cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action delay range, [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
     --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
     --set action_history=1 "${@:4}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
