@@ -174,8 +174,8 @@ def test_served_numpy_forward_matches_the_torch_module(zs_dim):
         assert np.allclose(served.act(obs), want, atol=1e-5)
 
 
-def _tiny_cfg(run_dir, **over):
-    cfg = load_config('td7', 'InvertedPendulum-v5', sets=[
+def _tiny_cfg(run_dir, env_id='InvertedPendulum-v5', **over):
+    cfg = load_config('td7', env_id, sets=[
         'total_steps=1100', 'learning_starts=300', 'zs_dim=16', 'enc_hidden=16', 'actor_hidden=16',
         'critic_hidden=16', 'batch_size=32', 'eval_every=500', 'eval_episodes=2', 'checkpoint_every=300',
         'target_update_every=50', 'tensorboard=false', 'progress=false'])
@@ -229,11 +229,7 @@ def test_final_evaluation_measures_the_policy_it_saves(tmp_path, monkeypatch):
     """Fixed-length episodes ending on an evaluation step: the checkpoint made at the last episode end, after
     that step's evaluation, is evaluated again for the final manifest (not reported with the one before it)."""
     monkeypatch.setattr(td7.CheckpointRule, 'episode_end', lambda self, length, ret: (True, length))
-    cfg = load_config('td7', 'Pendulum-v1', sets=[
-        'total_steps=1000', 'learning_starts=200', 'zs_dim=16', 'enc_hidden=16', 'actor_hidden=16',
-        'critic_hidden=16', 'batch_size=32', 'eval_every=500', 'eval_episodes=2', 'checkpoint_every=500',
-        'target_update_every=50', 'tensorboard=false', 'progress=false'])
-    cfg.update(run_dir=str(tmp_path / 'run'))
+    cfg = _tiny_cfg(str(tmp_path / 'run'), env_id='Pendulum-v1', total_steps=1000, learning_starts=200)
     final = td7.train(cfg)
     manifest = json.load(open(os.path.join(final, 'manifest.json')))
     rets = evaluate(load_actor(final), make_env('Pendulum-v1'), 2, seed=cfg['seed'] + 10_000)
