@@ -73,11 +73,12 @@ cheetah_finetune() {  # run name, start checkpoint (FROM= overrides), action del
     --set learning_starts=10000 --set value_clipping=false --set "randomize={action_delay: $3}" \
     --set action_history=1 "${@:4}" --set "init_from=${FROM:-$ROOT/HalfCheetah-v5/$2}"
 }
-hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides): TD7 in the randomised world, STEPS (200k)
+hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides), [--set ...]: TD7, STEPS (200k)
   RUN_NAME=$1 exec results/train.sh td7 Hopper-v5 0 --set threads=1 --set total_steps=${STEPS:-200000} \
-    --set learning_starts=10000 --set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}" \
-    --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}"
+    --set learning_starts=10000 "${@:3}" --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}"
 }
+# the TD7 Hopper fine-tunes' randomised world, reading the last two commands, checkpoints assessed
+hopper_td7_world=(--set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}")
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
@@ -100,12 +101,11 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
-  Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final ;;
+  Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
+  Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \
+               --set 'randomize={friction_scale: [1.3, 1.3]}' ;;
   Hopper-v5-td7-finetuned-sticky) hopper_td7_finetune td7-dr-finetuned-sticky-s0 \
-               td7-friction1.3-finetuned-s0/stopped-190025 ;;
-  Hopper-v5-td7-friction1.3) RUN_NAME=td7-friction1.3-finetuned-s0 exec results/train.sh td7 Hopper-v5 0 \
-               --set threads=1 --set total_steps=${STEPS:-200000} --set learning_starts=10000 \
-               --set 'randomize={friction_scale: [1.3, 1.3]}' --set "init_from=${FROM:-$ROOT/Hopper-v5/td7-s1/final}" ;;
+               td7-friction1.3-finetuned-s0/stopped-190025 "${hopper_td7_world[@]}" ;;
   HalfCheetah-v5) RUN_NAME=td7-dr-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
                --set total_steps=600000 --set 'randomize={action_delay: [0, 1]}' --set action_history=1 ;;
   HalfCheetah-v5-seeing) RUN_NAME=td7-dr-seeing-s0 exec results/train.sh td7 HalfCheetah-v5 0 --set threads=1 \
