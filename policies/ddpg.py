@@ -65,6 +65,8 @@ class DDPGConfig(ContinuousControlOptions):
     smoothing_noise: float = option(0.2, 'target smoothing sigma, in half action ranges')
     smoothing_clip: float = option(0.5, 'bound on the smoothing noise, in half action ranges')
     policy_delay: int = option(2, 'critic updates per actor (and soft target) update')
+    critic_warmup: int = option(0, 'critic updates before the actor is first updated (its soft targets follow '
+                                   'meanwhile): required > 0 to start from an actor-only init_from')
     train_every: int = option(1, "the seed's skip frame: train every k env steps")
     gradient_steps: int = option(1, 'updates each time it trains')
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
@@ -184,14 +186,15 @@ class DDPG:
         self.critic_opt.step()
         self.critic_updates += 1
 
-        # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates.
+        # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates once the critic warm-up is over.
         if self.critic_updates % cfg['policy_delay'] == 0:
-            actor_loss = -self.critic1(obs, self.actor(obs)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
-            self.actor_updates += 1
-            self.last['actor_loss'] = actor_loss
+            if self.critic_updates > cfg['critic_warmup']:
+                actor_loss = -self.critic1(obs, self.actor(obs)).mean()
+                self.actor_opt.zero_grad(set_to_none=True)
+                actor_loss.backward()
+                self.actor_opt.step()
+                self.actor_updates += 1
+                self.last['actor_loss'] = actor_loss
             if cfg['target_sync'] == 'soft':
                 for t, s in self.online_pairs():
                     soft_update(t, s, cfg['tau'])
@@ -311,12 +314,12 @@ def restore(path, agent, buffer=None):
     return state, st
 
 
-def start_checkpoint(path, cfg, algos, critic_tensor):
+def start_checkpoint(path, cfg, algos, critic_tensor, actor_only=''):
     """The checkpoint `init_from` names, checked for a run of config `cfg`: one of `algos`, trained on the same
     env, holding the critics (`critic_tensor` among its tensors: a periodic, stopped or final checkpoint, not an
-    actor-only `best` or shipped actor) and reading at most the run's action_history and observation_history.
-    Returns (tensors, manifest, its past commands, its past observations); raises CheckpointError naming
-    init_from."""
+    actor-only `best` or shipped actor; `actor_only`: the setting that admits one, empty where none does) and
+    reading at most the run's action_history and observation_history. Returns (tensors, manifest, its past
+    commands, its past observations); raises CheckpointError naming init_from."""
     def refuse(why):
         raise ckpt.CheckpointError('init_from %s: %s' % (path, why))
     try:
@@ -329,9 +332,10 @@ def start_checkpoint(path, cfg, algos, critic_tensor):
             manifest.get('algo'), cfg['algo'], ' / '.join(algos)))
     if manifest.get('env_id') != cfg['env_id']:
         refuse('trained on %s, this run is on %s' % (manifest.get('env_id'), cfg['env_id']))
-    if critic_tensor not in tensors:
+    if critic_tensor not in tensors and not (actor_only and cfg.get(actor_only)):
         refuse('an actor only (a best or shipped checkpoint); starting needs the critics too: give a periodic, '
-               'stopped-* or final checkpoint')
+               'stopped-* or final checkpoint' + (', or %s > 0 to train fresh critics first' % actor_only
+                                                  if actor_only else ''))
     for key, n, what in (('action_history', had, 'commands'), ('observation_history', seen, 'observations')):
         if n > int(cfg[key]):
             refuse('reads %d past %s, this run only %d (%s)' % (n, what, cfg[key], key))
@@ -354,9 +358,12 @@ def init_networks(path, agent, cfg):
     """Start `agent` from checkpoint `path`'s networks (actor, critics and their targets), nothing else: its
     optimisers, counters and replay stay fresh. The checkpoint (`start_checkpoint`) must be a ddpg / td3 one
     with the same critic count (twin_critics) and match the run's sizes and hidden widths; one reading fewer
-    past commands or observations is widened with zero weights."""
-    tensors, manifest, had, seen = start_checkpoint(path, cfg, ('ddpg', 'td3'), 'critic1.net.0.weight')
-    if ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
+    past commands or observations is widened with zero weights. An actor-only one (with `critic_warmup` > 0)
+    gives the actor and its target; the critics stay freshly initialised."""
+    tensors, manifest, had, seen = start_checkpoint(path, cfg, ('ddpg', 'td3'), 'critic1.net.0.weight',
+                                                    actor_only='critic_warmup')
+    has_critics = 'critic1.net.0.weight' in tensors
+    if has_critics and ('critic2.net.0.weight' in tensors) != bool(cfg['twin_critics']):
         raise ckpt.CheckpointError('init_from %s: %s, this run twin_critics=%s' % (
             path, 'two critics' if 'critic2.net.0.weight' in tensors else 'one critic', cfg['twin_critics']))
     act_dim = agent.actor.action_scale.numel()
@@ -364,7 +371,13 @@ def init_networks(path, agent, cfg):
                                  act_dim, had, seen, cfg)
     tensors = widen_for_history(tensors, act_dim, had, int(cfg['action_history']), obs_dim, seen,
                                 int(cfg['observation_history']))
-    agent.load_tensors(tensors, 'init_from %s' % path)
+    if has_critics:
+        agent.load_tensors(tensors, 'init_from %s' % path)
+    else:
+        for module in (agent.actor, agent.actor_target):
+            ckpt.load_module_from(tensors, 'actor', module, 'init_from %s' % path)
+        if agent.fast is not None:
+            agent.fast.invalidate()
     return manifest
 
 

@@ -247,8 +247,8 @@ class FastUpdate:
         agent.last['critic_loss'] = critic_loss
         agent.last['q1'] = q[0, :, 0]
 
-        # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates.
-        if agent.critic_updates % cfg['policy_delay'] == 0:
+        # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates once the critic warm-up is over.
+        if agent.critic_updates % cfg['policy_delay'] == 0 and agent.critic_updates > cfg['critic_warmup']:
             a, u, a_inputs = self.actor_forward(self.actor, obs)
             q1, c_inputs = self.critic.forward(torch.cat([obs, a], dim=-1), k=1)
             agent.last['actor_loss'] = -q1.mean()
@@ -260,8 +260,8 @@ class FastUpdate:
             self.actor_adam.step()
             self.actor.stale = True
             agent.actor_updates += 1
-            if cfg['target_sync'] == 'soft':
-                self.soft_sync(cfg['tau'])
+        if agent.critic_updates % cfg['policy_delay'] == 0 and cfg['target_sync'] == 'soft':
+            self.soft_sync(cfg['tau'])
         if cfg['target_sync'] == 'hard' and agent.critic_updates % cfg['hard_sync_every'] == 0:
             torch._foreach_copy_(self.actor_t.params() + self.critic_t.params(),
                                  self.actor.params() + self.critic.params())

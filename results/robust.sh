@@ -17,6 +17,9 @@
 #   Hopper-v5-finetuned-seeing: Hopper-v5-finetuned-sticky, and the actor also reads its last observation
 #                   (observation_history 1, zero weights at the start), which shows which past command drove
 #                   the last step: one change, measured against that run
+#   Hopper-v5-shipped-friction1.3: stage 1 from the fastest gait there is, the shipped default actor (an actor
+#                   only: fresh critics learn its value for 20k updates first, critic_warmup), on friction x 1.3
+#                   ground only; the other stage-1 gaits hop 11-12 % slower on nominal ground; STEPS (300k)
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -53,12 +56,13 @@
 #                   the step from o(t-1) to o(t) against a(t-1) and a(t-2) tells which delay drives it, so one
 #                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
-#        (STEPS=N before it: a TD7 fine-tune's total env steps, 200k by default; rerun with more to extend)
+#        (STEPS=N before it: a TD7 fine-tune's total env steps, 200k by default, Hopper-v5-shipped-friction1.3's 300k;
+#        rerun with more to extend)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
-Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky,
+Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -100,6 +104,10 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-sticky) finetune td3-drhist-finetuned-sticky-s0 td3-friction1.3-s0/stopped-330244 600000 '[1.0, 1.5]' ;;
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
+  Hopper-v5-shipped-friction1.3) RUN_NAME=td3-shipped-friction1.3-s0 exec results/train.sh td3 Hopper-v5 0 \
+               --config paper --set threads=1 --set total_steps=${STEPS:-300000} --set learning_starts=10000 \
+               --set critic_warmup=20000 --set 'randomize={friction_scale: [1.3, 1.3]}' \
+               --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \

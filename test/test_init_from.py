@@ -68,6 +68,38 @@ def test_init_from_refuses_what_it_cannot_start_from(tmp_path):
         ddpg.train(_cfg(tmp, 'h', 300, init_from=source, hidden=[16, 16]))
 
 
+@pytest.mark.parametrize('path', ['off', 'fp32'])
+def test_an_actor_only_start_trains_fresh_critics_first_and_holds_the_actor_through_the_warmup(tmp_path, path):
+    """From a best (actor-only) checkpoint, widened to read a past command: the actor and its target are the
+    source's, the critics fresh; for critic_warmup updates only the critics and their soft targets move."""
+    tmp = str(tmp_path)
+    ddpg.train(_cfg(tmp, 'source', 700))
+    best = os.path.join(tmp, 'source', 'best')
+    with pytest.raises(CheckpointError, match='actor only.*or critic_warmup > 0'):
+        ddpg.train(_cfg(tmp, 'refused', 300, init_from=best))
+    sets = dict(init_from=best, critic_warmup=1000, action_history=1, fast_path=path)
+    fresh = ddpg.train(_cfg(tmp, 'fresh', 300, **sets))            # = learning_starts: no update yet
+    held = ddpg.train(_cfg(tmp, 'held', 500, **sets))              # 200 critic updates, all in the warm-up
+    ts, _ = load_checkpoint(best)
+    tf, _ = load_checkpoint(fresh)
+    th, mh = load_checkpoint(held)
+    w0 = ts['actor.net.0.weight']
+    for name in ('actor', 'actor_target'):
+        assert torch.equal(tf[name + '.net.0.weight'][:, :4], w0), name
+        assert not tf[name + '.net.0.weight'][:, 4:].any(), name       # the new input starts at zero weight
+    assert all(torch.equal(th[k], tf[k]) for k in th if k.startswith('actor.'))
+    for k in (k for k in th if k.startswith('actor_target.')):      # soft-synced onto the same actor: rounding
+        torch.testing.assert_close(th[k], tf[k], rtol=0, atol=1e-6)
+    critic_keys = [k for k in th if k.startswith('critic')]
+    assert critic_keys and all(not torch.equal(th[k], tf[k]) for k in critic_keys if k.endswith('.weight'))
+    state = json.loads(open(os.path.join(held, 'train_state.json')).read())
+    assert mh['updates'] == state['critic_updates'] == 200 and state['actor_updates'] == 0
+    # past the warm-up the actor learns as usual
+    moved = ddpg.train(_cfg(tmp, 'moved', 500, **dict(sets, critic_warmup=100)))
+    assert json.loads(open(os.path.join(moved, 'train_state.json')).read())['actor_updates'] == 50
+    assert not torch.equal(load_checkpoint(moved)[0]['actor.net.2.weight'], tf['actor.net.2.weight'])
+
+
 @pytest.mark.parametrize('wants, sees', [(2, 0), (2, 1), (0, 2)])
 def test_a_source_reading_fewer_past_inputs_is_widened_with_zero_weights_and_acts_the_same(tmp_path, wants, sees):
     """From a source that reads the observation only, to a run reading `wants` past commands and `sees` past
