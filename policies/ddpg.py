@@ -6,6 +6,8 @@ Flags (DDPGConfig below; the target maths in policies/td_targets.py):
   critic_weight_decay           L2 on critic weights via Adam's weight_decay (the seed sweeps 2e-4..5e-3).
   target_smoothing              a' = clip(mu'(s') + clip(N(0, smoothing_noise), +-smoothing_clip), low, high).
   policy_delay                  actor (and soft target) updated every d critic updates.
+  actor_anchor                  fine-tuning (init_from): actor loss -Q1 / mean|Q1| + beta mean((mu - mu0)^2 / scale^2),
+                                mu0 the starting actor, frozen (TD3+BC's form, with the start in place of the data).
   twin_critics                  clipped double-Q: y = r + gamma (1 - done) min(Q1', Q2').
   train_every / gradient_steps  the seed's "skip frame": train every k env steps, g updates each time.
 """
@@ -26,7 +28,7 @@ from policies import checkpoint as ckpt
 from policies import stop_signal
 from policies.actor import DeterministicActor
 from policies.buffers import ReplayBuffer
-from policies.config import option
+from policies.config import ConfigError, option
 from policies.cpu import cpu_has_fast_bf16, flush_denormals, set_training_threads, warn_slow_bf16
 from policies.action_history import history_steps, observation_steps, widen_inputs, with_memory
 from policies.envs import (ContinuousControlOptions, env_spec_for, make_env, make_eval_env,  # noqa: F401 -- make_eval_env: the module's interface
@@ -67,6 +69,8 @@ class DDPGConfig(ContinuousControlOptions):
     policy_delay: int = option(2, 'critic updates per actor (and soft target) update')
     critic_warmup: int = option(0, 'critic updates before the actor is first updated (its soft targets follow '
                                    'meanwhile): required > 0 to start from an actor-only init_from')
+    actor_anchor: float = option(0.0, "beta: with init_from, pull the actor towards the starting one's actions "
+                                      '(0: the plain TD3 actor loss)')
     train_every: int = option(1, "the seed's skip frame: train every k env steps")
     gradient_steps: int = option(1, 'updates each time it trains')
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
@@ -127,6 +131,8 @@ class DDPG:
         self.critic1 = Critic(obs_dim, act_dim, hidden)
         self.critic2 = Critic(obs_dim, act_dim, hidden) if cfg['twin_critics'] else None
         self.actor_target = copy.deepcopy(self.actor)
+        # the starting actor the fine-tune is anchored to (loaded with it by init_networks), never trained
+        self.anchor = copy.deepcopy(self.actor).requires_grad_(False) if cfg['actor_anchor'] > 0 else None
         self.critic1_target = copy.deepcopy(self.critic1)
         self.critic2_target = copy.deepcopy(self.critic2) if self.critic2 is not None else None
         for net in self.targets():
@@ -189,7 +195,15 @@ class DDPG:
         # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates once the critic warm-up is over.
         if self.critic_updates % cfg['policy_delay'] == 0:
             if self.critic_updates > cfg['critic_warmup']:
-                actor_loss = -self.critic1(obs, self.actor(obs)).mean()
+                pi = self.actor(obs)
+                q = self.critic1(obs, pi)
+                if self.anchor is None:
+                    actor_loss = -q.mean()
+                else:
+                    with torch.no_grad():
+                        pi0 = self.anchor(obs)
+                    actor_loss = (-q.mean() / q.abs().mean().detach()
+                                  + cfg['actor_anchor'] * F.mse_loss(pi / self.scale, pi0 / self.scale))
                 self.actor_opt.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 self.actor_opt.step()
@@ -217,6 +231,8 @@ class DDPG:
                 'critic1_target': self.critic1_target}
         if self.critic2 is not None:
             mods.update(critic2=self.critic2, critic2_target=self.critic2_target)
+        if self.anchor is not None:
+            mods['actor_anchor'] = self.anchor
         return mods
 
     def tensors(self):
@@ -376,8 +392,10 @@ def init_networks(path, agent, cfg):
     else:
         for module in (agent.actor, agent.actor_target):
             ckpt.load_module_from(tensors, 'actor', module, 'init_from %s' % path)
-        if agent.fast is not None:
-            agent.fast.invalidate()
+    if agent.anchor is not None:
+        ckpt.load_module_from(tensors, 'actor', agent.anchor, 'init_from %s' % path)
+    if agent.fast is not None:
+        agent.fast.invalidate()
     return manifest
 
 
@@ -414,6 +432,9 @@ def train(cfg, on_step=None):
     act_dim = int(np.prod(env.action_space.shape))
     low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
 
+    if cfg['actor_anchor'] > 0 and not cfg.get('init_from'):
+        raise ConfigError('actor_anchor: %r anchors a fine-tune to the actor it starts from; set init_from'
+                          % cfg['actor_anchor'])
     torch.manual_seed(seed)
     np_rng = np.random.default_rng(seed)
     agent = DDPG(obs_dim, act_dim, low, high, cfg)

@@ -204,6 +204,7 @@ class FastUpdate:
         self.actor = MLPStack([agent.actor], dtypes, grads=True)
         self.critic = MLPStack(critics, dtypes, grads=True)
         self.actor_t = MLPStack([agent.actor_target], dtypes, grads=False)
+        self.anchor = MLPStack([agent.anchor], dtypes, grads=False) if agent.anchor is not None else None
         self.critic_t = MLPStack(critic_targets, dtypes, grads=False)
         self.obs_dim = _linears(agent.actor)[0].in_features
         self.actor_adam = FusedAdam(agent.actor_opt)
@@ -251,10 +252,17 @@ class FastUpdate:
         if agent.critic_updates % cfg['policy_delay'] == 0 and agent.critic_updates > cfg['critic_warmup']:
             a, u, a_inputs = self.actor_forward(self.actor, obs)
             q1, c_inputs = self.critic.forward(torch.cat([obs, a], dim=-1), k=1)
-            agent.last['actor_loss'] = -q1.mean()
-            g_q = torch.full_like(q1, -1.0 / B)             # d(-mean Q1)/dQ1
+            q_scale = 1.0 if self.anchor is None else 1.0 / float(q1.abs().mean())
+            agent.last['actor_loss'] = -q1.mean() * q_scale
+            g_q = torch.full_like(q1, -q_scale / B)         # d(-mean Q1 * q_scale)/dQ1
             g_x = self.critic.backward(g_q, c_inputs, weight_grads=False, input_grad=True)
             g_a = g_x[0, :, self.obs_dim:]
+            if self.anchor is not None:                     # + beta mean(((a - a0) / scale)^2)
+                a0, _, _ = self.actor_forward(self.anchor, obs)
+                d = (a - a0).div_(self.scale * self.scale)
+                agent.last['actor_loss'] = agent.last['actor_loss'] + cfg['actor_anchor'] * float(
+                    ((a - a0) / self.scale).square().mean())
+                g_a = g_a + d.mul_(2.0 * cfg['actor_anchor'] / d.numel())
             g_z = (g_a * self.scale).mul_(1.0 - u * u).unsqueeze(0)   # through a = bias + scale * tanh(z)
             self.actor.backward(g_z, a_inputs)
             self.actor_adam.step()
@@ -275,5 +283,6 @@ class FastUpdate:
 
     def invalidate(self):
         """The fp32 masters were changed from outside (checkpoint load): re-derive every bf16 copy."""
-        for stack in (self.actor, self.critic, self.actor_t, self.critic_t):
-            stack.stale = True
+        for stack in (self.actor, self.critic, self.actor_t, self.critic_t, self.anchor):
+            if stack is not None:
+                stack.stale = True

@@ -20,6 +20,16 @@
 #   Hopper-v5-shipped-friction1.3: stage 1 from the fastest gait there is, the shipped default actor (an actor
 #                   only: fresh critics learn its value for 20k updates first, critic_warmup), on friction x 1.3
 #                   ground only; the other stage-1 gaits hop 11-12 % slower on nominal ground; STEPS (300k)
+#   Hopper-v5-shipped-friction1.3-gentle: the same with a 10x smaller actor learning rate (1e-4) after a 50k-update
+#                   warm-up: at 1e-3 the first actor updates on the fresh critics' gradients undo the gait
+#   Hopper-v5-shipped-nominal: the warm-up on the ground the actor was trained for, where it hops (on friction
+#                   x 1.3 it falls within ~270 steps): do critics learnt from its own gait keep it once the actor
+#                   trains? 100k steps, 50k-update warm-up
+#   Hopper-v5-shipped-nominal-long: the same with a 200k-update warm-up, 300k steps: after 50k the critics'
+#                   mean Q is still rising (254 against the ~360 the gait's returns give)
+#   Hopper-v5-shipped-anchored: Hopper-v5-shipped-friction1.3 with the actor anchored to the shipped one
+#                   (actor_anchor 0.4, TD3+BC's weight) after a 100k-update warm-up: without it the first few
+#                   thousand actor updates undo the gait even after a 200k-update warm-up
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -63,6 +73,8 @@ cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
 Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
+Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
+Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -83,6 +95,11 @@ hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides),
 }
 # the TD7 Hopper fine-tunes' randomised world, reading the last two commands, checkpoints assessed
 hopper_td7_world=(--set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}")
+shipped_finetune() {  # run name, [--set ...]: TD3 from the shipped default actor on friction x 1.3, STEPS (300k)
+  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
+    --set total_steps=${STEPS:-300000} --set learning_starts=10000 --set 'randomize={friction_scale: [1.3, 1.3]}' \
+    --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:2}"
+}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
@@ -104,10 +121,17 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-sticky) finetune td3-drhist-finetuned-sticky-s0 td3-friction1.3-s0/stopped-330244 600000 '[1.0, 1.5]' ;;
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
-  Hopper-v5-shipped-friction1.3) RUN_NAME=td3-shipped-friction1.3-s0 exec results/train.sh td3 Hopper-v5 0 \
+  Hopper-v5-shipped-friction1.3) shipped_finetune td3-shipped-friction1.3-s0 --set critic_warmup=20000 ;;
+  Hopper-v5-shipped-friction1.3-gentle) shipped_finetune td3-shipped-friction1.3-gentle-s0 \
+               --set critic_warmup=50000 --set actor_lr=0.0001 ;;
+  Hopper-v5-shipped-anchored) shipped_finetune td3-shipped-anchored-s0 --set critic_warmup=100000 \
+               --set actor_anchor=0.4 ;;
+  Hopper-v5-shipped-nominal) RUN_NAME=td3-shipped-nominal-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
+               --set threads=1 --set total_steps=${STEPS:-100000} --set learning_starts=10000 \
+               --set critic_warmup=50000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
+  Hopper-v5-shipped-nominal-long) RUN_NAME=td3-shipped-nominal-long-s0 exec results/train.sh td3 Hopper-v5 0 \
                --config paper --set threads=1 --set total_steps=${STEPS:-300000} --set learning_starts=10000 \
-               --set critic_warmup=20000 --set 'randomize={friction_scale: [1.3, 1.3]}' \
-               --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
+               --set critic_warmup=200000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \

@@ -10,7 +10,7 @@ import torch
 from policies import ddpg
 from policies.actor import DeterministicActor
 from policies.checkpoint import CheckpointError, load_checkpoint, load_manifest
-from policies.config import load_config
+from policies.config import ConfigError, load_config
 
 
 def _cfg(tmp, name, total, **sets):
@@ -98,6 +98,30 @@ def test_an_actor_only_start_trains_fresh_critics_first_and_holds_the_actor_thro
     moved = ddpg.train(_cfg(tmp, 'moved', 500, **dict(sets, critic_warmup=100)))
     assert json.loads(open(os.path.join(moved, 'train_state.json')).read())['actor_updates'] == 50
     assert not torch.equal(load_checkpoint(moved)[0]['actor.net.2.weight'], tf['actor.net.2.weight'])
+
+
+def test_an_anchored_fine_tune_stays_nearer_its_start_and_resumes_with_its_anchor(tmp_path):
+    """actor_anchor: the starting actor rides in the checkpoint (a resume continues anchored to it), and the
+    same updates move the actor less from it than without the anchor; refused without init_from."""
+    tmp = str(tmp_path)
+    ddpg.train(_cfg(tmp, 'source', 700))
+    best = os.path.join(tmp, 'source', 'best')
+    start = load_checkpoint(best)[0]
+    moved = {}
+    for beta in (0.0, 50.0):
+        sets = dict(init_from=best, critic_warmup=100, actor_anchor=beta)
+        paused = ddpg.train(_cfg(tmp, 'paused%g' % beta, 900, pause_at=600, **sets))
+        resumed = ddpg.train(_cfg(tmp, 'paused%g' % beta, 900, resume=paused, **sets))
+        whole = ddpg.train(_cfg(tmp, 'whole%g' % beta, 900, **sets))
+        tr, tw = load_checkpoint(resumed)[0], load_checkpoint(whole)[0]
+        assert set(tr) == set(tw) and all(torch.equal(tr[k], tw[k]) for k in tr)      # the resume is exact
+        assert ('actor_anchor.net.0.weight' in tw) == (beta > 0)
+        if beta:
+            assert all(torch.equal(tw['actor_anchor.' + k[6:]], start[k]) for k in start if k.startswith('actor.'))
+        moved[beta] = sum(float((tw[k] - start[k]).square().sum()) for k in start if k.startswith('actor.net'))
+    assert moved[50.0] < 0.5 * moved[0.0], moved
+    with pytest.raises(ConfigError, match='actor_anchor: 0.4 anchors a fine-tune .* set init_from'):
+        ddpg.train(_cfg(tmp, 'unanchored', 300, actor_anchor=0.4))
 
 
 @pytest.mark.parametrize('wants, sees', [(2, 0), (2, 1), (0, 2)])
