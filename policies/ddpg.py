@@ -7,7 +7,8 @@ Flags (DDPGConfig below; the target maths in policies/td_targets.py):
   target_smoothing              a' = clip(mu'(s') + clip(N(0, smoothing_noise), +-smoothing_clip), low, high).
   policy_delay                  actor (and soft target) updated every d critic updates.
   actor_anchor                  fine-tuning (init_from): actor loss -Q1 / mean|Q1| + beta mean((mu - mu0)^2 / scale^2),
-                                mu0 the starting actor, frozen (TD3+BC's form, with the start in place of the data).
+                                mu0 the starting actor, frozen (TD3+BC's form, with the start in place of the data);
+                                beta falls linearly to 0 over actor_anchor_updates actor updates where that is > 0.
   twin_critics                  clipped double-Q: y = r + gamma (1 - done) min(Q1', Q2').
   train_every / gradient_steps  the seed's "skip frame": train every k env steps, g updates each time.
 """
@@ -71,6 +72,8 @@ class DDPGConfig(ContinuousControlOptions):
                                    'meanwhile): required > 0 to start from an actor-only init_from')
     actor_anchor: float = option(0.0, "beta: with init_from, pull the actor towards the starting one's actions "
                                       '(0: the plain TD3 actor loss)')
+    actor_anchor_updates: int = option(0, 'actor updates over which actor_anchor falls linearly to 0 (0: it '
+                                          'stays)')
     train_every: int = option(1, "the seed's skip frame: train every k env steps")
     gradient_steps: int = option(1, 'updates each time it trains')
     save_replay: bool = option(True, 'keep the replay in resumable checkpoints')
@@ -203,7 +206,7 @@ class DDPG:
                     with torch.no_grad():
                         pi0 = self.anchor(obs)
                     actor_loss = (-q.mean() / q.abs().mean().detach()
-                                  + cfg['actor_anchor'] * F.mse_loss(pi / self.scale, pi0 / self.scale))
+                                  + self.anchor_weight() * F.mse_loss(pi / self.scale, pi0 / self.scale))
                 self.actor_opt.zero_grad(set_to_none=True)
                 actor_loss.backward()
                 self.actor_opt.step()
@@ -217,6 +220,11 @@ class DDPG:
                 hard_update(t, s)
         self.last['critic_loss'] = critic_loss
         self.last['q1'] = q1
+
+    def anchor_weight(self):
+        """actor_anchor's beta for the next actor update: constant, or falling to 0 over actor_anchor_updates."""
+        beta, span = self.cfg['actor_anchor'], self.cfg['actor_anchor_updates']
+        return beta * max(0.0, 1.0 - self.actor_updates / span) if span > 0 else beta
 
     def losses(self):
         return logged_losses(self.last)

@@ -260,9 +260,10 @@ class FastUpdate:
             if self.anchor is not None:                     # + beta mean(((a - a0) / scale)^2)
                 a0, _, _ = self.actor_forward(self.anchor, obs)
                 d = (a - a0).div_(self.scale * self.scale)
-                agent.last['actor_loss'] = agent.last['actor_loss'] + cfg['actor_anchor'] * float(
+                beta = agent.anchor_weight()
+                agent.last['actor_loss'] = agent.last['actor_loss'] + beta * float(
                     ((a - a0) / self.scale).square().mean())
-                g_a = g_a + d.mul_(2.0 * cfg['actor_anchor'] / d.numel())
+                g_a = g_a + d.mul_(2.0 * beta / d.numel())
             g_z = (g_a * self.scale).mul_(1.0 - u * u).unsqueeze(0)   # through a = bias + scale * tanh(z)
             self.actor.backward(g_z, a_inputs)
             self.actor_adam.step()

@@ -30,6 +30,10 @@
 #   Hopper-v5-shipped-anchored: Hopper-v5-shipped-friction1.3 with the actor anchored to the shipped one
 #                   (actor_anchor 0.4, TD3+BC's weight) after a 100k-update warm-up: without it the first few
 #                   thousand actor updates undo the gait even after a 200k-update warm-up
+#   Hopper-v5-shipped-anchored-loose: the same with a 4x weaker anchor (actor_anchor 0.1)
+#   Hopper-v5-shipped-anchored-falling: from the anchored run's 220k checkpoint (critics trained 210k updates on
+#                   the held gait, which keeps 3646 nominal but falls on friction x 1.3 as the shipped actor
+#                   does), the anchor falling to 0 over 50k actor updates (actor_anchor_updates)
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -74,7 +78,7 @@ CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3,
 Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing, Hopper-v5-td7-finetuned,
 Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
-Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored,
+Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -126,6 +130,10 @@ case ${1:?the first argument must be one of $CASES} in
                --set critic_warmup=50000 --set actor_lr=0.0001 ;;
   Hopper-v5-shipped-anchored) shipped_finetune td3-shipped-anchored-s0 --set critic_warmup=100000 \
                --set actor_anchor=0.4 ;;
+  Hopper-v5-shipped-anchored-loose) shipped_finetune td3-shipped-anchored-loose-s0 --set critic_warmup=100000 \
+               --set actor_anchor=0.1 ;;
+  Hopper-v5-shipped-anchored-falling) FROM=${FROM:-$ROOT/Hopper-v5/td3-shipped-anchored-s0/stopped-220255} \
+               shipped_finetune td3-shipped-anchored-falling-s0 --set actor_anchor=0.4 --set actor_anchor_updates=50000 ;;
   Hopper-v5-shipped-nominal) RUN_NAME=td3-shipped-nominal-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
                --set threads=1 --set total_steps=${STEPS:-100000} --set learning_starts=10000 \
                --set critic_warmup=50000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;

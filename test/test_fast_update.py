@@ -74,7 +74,7 @@ def _hand_loss(agent_before, batch, cfg, noise_seed):
 
 @pytest.mark.parametrize('precision', ['fp32', 'bf16'])
 @pytest.mark.parametrize('algo,over', [('td3', {}), ('ddpg', {'critic_weight_decay': 1e-3, 'hard_sync_every': 2}),
-                                       ('td3', {'actor_anchor': 0.4})])
+                                       ('td3', {'actor_anchor': 0.4, 'actor_anchor_updates': 3})])
 def test_fast_path_matches_plain_targets_losses_grads(precision, algo, over):
     plain, fast = _agent(algo, 'off', **over), _agent(algo, precision, **over)
     assert fast.fast is not None and plain.fast is None

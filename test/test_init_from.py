@@ -120,6 +120,13 @@ def test_an_anchored_fine_tune_stays_nearer_its_start_and_resumes_with_its_ancho
             assert all(torch.equal(tw['actor_anchor.' + k[6:]], start[k]) for k in start if k.startswith('actor.'))
         moved[beta] = sum(float((tw[k] - start[k]).square().sum()) for k in start if k.startswith('actor.net'))
     assert moved[50.0] < 0.5 * moved[0.0], moved
+    # a falling anchor: beta, beta / 2, then 0 from the second actor update on
+    agent = ddpg.DDPG(4, 1, np.array([-3.0]), np.array([3.0]), _cfg(tmp, 'x', 1, actor_anchor=0.4,
+                                                                  actor_anchor_updates=2))
+    weights = []
+    for agent.actor_updates in range(4):
+        weights.append(agent.anchor_weight())
+    assert weights == [0.4, 0.2, 0.0, 0.0]
     with pytest.raises(ConfigError, match='actor_anchor: 0.4 anchors a fine-tune .* set init_from'):
         ddpg.train(_cfg(tmp, 'unanchored', 300, actor_anchor=0.4))
 
