@@ -34,6 +34,8 @@
 #   Hopper-v5-shipped-anchored-falling: from the anchored run's 220k checkpoint (critics trained 210k updates on
 #                   the held gait, which keeps 3646 nominal but falls on friction x 1.3 as the shipped actor
 #                   does), the anchor falling to 0 over 50k actor updates (actor_anchor_updates)
+#   Hopper-v5-shipped-finetuned-sticky: stage 2, Hopper-v5-finetuned-sticky's world and settings from
+#                   Hopper-v5-shipped-friction1.3's 570k checkpoint (friction x 1.3: 3792, nominal 3408), 300k steps
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -79,6 +81,7 @@ Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing
 Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
 Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
+Hopper-v5-shipped-finetuned-sticky,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -140,6 +143,8 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-shipped-nominal-long) RUN_NAME=td3-shipped-nominal-long-s0 exec results/train.sh td3 Hopper-v5 0 \
                --config paper --set threads=1 --set total_steps=${STEPS:-300000} --set learning_starts=10000 \
                --set critic_warmup=200000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
+  Hopper-v5-shipped-finetuned-sticky) finetune td3-shipped-drhist-finetuned-sticky-s0 \
+               td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.5]' ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \
