@@ -129,6 +129,9 @@ class OnlineLearner:
         if cfg.get('init_from'):
             raise ConfigError('init_from: %r: a learner fed from topics starts from a checkpoint with --resume (its '
                               'own run); init_from is for detctl train on an env' % cfg['init_from'])
+        if cfg.get('actor_anchor'):
+            raise ConfigError('actor_anchor: %r anchors a fine-tune to the actor init_from starts it from, which a '
+                              'learner fed from topics does not take' % cfg['actor_anchor'])
         set_training_threads(cfg['threads'])
         self.cfg = cfg
         seed = int(cfg['seed'])

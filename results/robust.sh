@@ -26,7 +26,7 @@
 #                   x 1.3 it falls within ~270 steps): do critics learnt from its own gait keep it once the actor
 #                   trains? 100k steps, 50k-update warm-up
 #   Hopper-v5-shipped-nominal-long: the same with a 200k-update warm-up, 300k steps: after 50k the critics'
-#                   mean Q is still rising (254 against the ~360 the gait's returns give)
+#                   mean Q is still rising (254; 353 after 200k)
 #   Hopper-v5-shipped-anchored: Hopper-v5-shipped-friction1.3 with the actor anchored to the shipped one
 #                   (actor_anchor 0.4, TD3+BC's weight) after a 100k-update warm-up: without it the first few
 #                   thousand actor updates undo the gait even after a 200k-update warm-up
@@ -36,6 +36,7 @@
 #                   does), the anchor falling to 0 over 50k actor updates (actor_anchor_updates)
 #   Hopper-v5-shipped-finetuned-sticky: stage 2, Hopper-v5-finetuned-sticky's world and settings from
 #                   Hopper-v5-shipped-friction1.3's 570k checkpoint (friction x 1.3: 3792, nominal 3408), 300k steps
+#   Hopper-v5-shipped-finetuned-stickier: the same with friction x 1.2-1.5 (x 1.0-1.5 loses x 1.3 by 50k)
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -81,7 +82,7 @@ Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing
 Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
 Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
-Hopper-v5-shipped-finetuned-sticky,
+Hopper-v5-shipped-finetuned-sticky, Hopper-v5-shipped-finetuned-stickier,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -145,6 +146,8 @@ case ${1:?the first argument must be one of $CASES} in
                --set critic_warmup=200000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
   Hopper-v5-shipped-finetuned-sticky) finetune td3-shipped-drhist-finetuned-sticky-s0 \
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.5]' ;;
+  Hopper-v5-shipped-finetuned-stickier) finetune td3-shipped-drhist-finetuned-stickier-s0 \
+               td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.2, 1.5]' ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \

@@ -175,6 +175,8 @@ def test_a_learner_fed_from_topics_refuses_init_from():
     from policies.online import OnlineLearner
     with pytest.raises(ConfigError, match='init_from is for detctl train on an env'):
         OnlineLearner({'init_from': '/some/checkpoint', 'threads': 1})
+    with pytest.raises(ConfigError, match='actor_anchor: 0.4 anchors .* a learner fed from topics does not take'):
+        OnlineLearner({'actor_anchor': 0.4, 'threads': 1})
 
 
 def _td7_cfg(tmp, name, total, **sets):
