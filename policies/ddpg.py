@@ -395,15 +395,13 @@ def init_networks(path, agent, cfg):
                                  act_dim, had, seen, cfg)
     tensors = widen_for_history(tensors, act_dim, had, int(cfg['action_history']), obs_dim, seen,
                                 int(cfg['observation_history']))
-    if has_critics:
-        agent.load_tensors(tensors, 'init_from %s' % path)
-    else:
-        for module in (agent.actor, agent.actor_target):
-            ckpt.load_module_from(tensors, 'actor', module, 'init_from %s' % path)
-    if agent.anchor is not None:
-        ckpt.load_module_from(tensors, 'actor', agent.anchor, 'init_from %s' % path)
-    if agent.fast is not None:
-        agent.fast.invalidate()
+    # the source's networks over the agent's own (an actor-only source leaves the fresh critics); its actor is
+    # the actor target of an actor-only start and the anchor of an anchored one
+    loaded = dict(tensors) if has_critics else dict(agent.tensors(), **tensors)
+    actor = {k[len('actor.'):]: v for k, v in tensors.items() if k.startswith('actor.')}
+    for name in ([] if has_critics else ['actor_target']) + (['actor_anchor'] if agent.anchor is not None else []):
+        loaded.update({'%s.%s' % (name, k): v for k, v in actor.items()})
+    agent.load_tensors(loaded, 'init_from %s' % path)
     return manifest
 
 
