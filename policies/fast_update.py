@@ -249,32 +249,35 @@ class FastUpdate:
         agent.last['q1'] = q[0, :, 0]
 
         # Actor: ascend Q1(s, mu(s)), every `policy_delay` critic updates once the critic warm-up is over.
-        if agent.critic_updates % cfg['policy_delay'] == 0 and agent.critic_updates > cfg['critic_warmup']:
-            a, u, a_inputs = self.actor_forward(self.actor, obs)
-            q1, c_inputs = self.critic.forward(torch.cat([obs, a], dim=-1), k=1)
-            q_scale = 1.0 if self.anchor is None else 1.0 / float(q1.abs().mean())
-            agent.last['actor_loss'] = -q1.mean() * q_scale
-            g_q = torch.full_like(q1, -q_scale / B)         # d(-mean Q1 * q_scale)/dQ1
-            g_x = self.critic.backward(g_q, c_inputs, weight_grads=False, input_grad=True)
-            g_a = g_x[0, :, self.obs_dim:]
-            if self.anchor is not None:                     # + beta mean(((a - a0) / scale)^2)
-                a0, _, _ = self.actor_forward(self.anchor, obs)
-                d = (a - a0).div_(self.scale * self.scale)
-                beta = agent.anchor_weight()
-                agent.last['actor_loss'] = agent.last['actor_loss'] + beta * float(
-                    ((a - a0) / self.scale).square().mean())
-                g_a = g_a + d.mul_(2.0 * beta / d.numel())
-            g_z = (g_a * self.scale).mul_(1.0 - u * u).unsqueeze(0)   # through a = bias + scale * tanh(z)
-            self.actor.backward(g_z, a_inputs)
-            self.actor_adam.step()
-            self.actor.stale = True
-            agent.actor_updates += 1
-        if agent.critic_updates % cfg['policy_delay'] == 0 and cfg['target_sync'] == 'soft':
-            self.soft_sync(cfg['tau'])
+        if agent.critic_updates % cfg['policy_delay'] == 0:
+            if agent.critic_updates > cfg['critic_warmup']:
+                self.actor_step(obs)
+            if cfg['target_sync'] == 'soft':
+                self.soft_sync(cfg['tau'])
         if cfg['target_sync'] == 'hard' and agent.critic_updates % cfg['hard_sync_every'] == 0:
             torch._foreach_copy_(self.actor_t.params() + self.critic_t.params(),
                                  self.actor.params() + self.critic.params())
             self.actor_t.stale = self.critic_t.stale = True
+
+    def actor_step(self, obs):
+        agent, B = self.agent, obs.shape[0]
+        a, u, a_inputs = self.actor_forward(self.actor, obs)
+        q1, c_inputs = self.critic.forward(torch.cat([obs, a], dim=-1), k=1)
+        q_scale = 1.0 if self.anchor is None else 1.0 / float(q1.abs().mean())
+        agent.last['actor_loss'] = -q1.mean() * q_scale
+        g_q = torch.full_like(q1, -q_scale / B)             # d(-mean Q1 * q_scale)/dQ1
+        g_x = self.critic.backward(g_q, c_inputs, weight_grads=False, input_grad=True)
+        g_a = g_x[0, :, self.obs_dim:]
+        if self.anchor is not None:                         # + beta mean(((a - a0) / scale)^2)
+            beta = agent.anchor_weight()
+            d = (a - self.actor_forward(self.anchor, obs)[0]).div_(self.scale)
+            agent.last['actor_loss'] = agent.last['actor_loss'] + beta * float(d.square().mean())
+            g_a = g_a + d.div_(self.scale).mul_(2.0 * beta / d.numel())
+        g_z = (g_a * self.scale).mul_(1.0 - u * u).unsqueeze(0)   # through a = bias + scale * tanh(z)
+        self.actor.backward(g_z, a_inputs)
+        self.actor_adam.step()
+        self.actor.stale = True
+        agent.actor_updates += 1
 
     def soft_sync(self, tau):
         targets = self.actor_t.params() + self.critic_t.params()
