@@ -103,7 +103,12 @@ hopper_td7_finetune() {  # run name, default start checkpoint (FROM= overrides),
 }
 # the TD7 Hopper fine-tunes' randomised world, reading the last two commands, checkpoints assessed
 hopper_td7_world=(--set "$(hopper_world '[1.0, 1.5]')" --set action_history=2 "${assessed[@]}")
-shipped_finetune() {  # run name, [--set ...]: TD3 from the shipped default actor on friction x 1.3, STEPS (300k)
+shipped_finetune() {  # run name, default STEPS, [--set ...]: TD3 from the shipped default actor (FROM= overrides)
+  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=${STEPS:-$2} \
+    --set learning_starts=10000 --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:3}"
+}
+sticky_only=(--set 'randomize={friction_scale: [1.3, 1.3]}')   # the shipped-actor fine-tunes' stage-1 ground
+finetune() {  # run name, [--set ...]: TD3 from the shipped default actor on friction x 1.3, STEPS (300k)
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
     --set total_steps=${STEPS:-300000} --set learning_starts=10000 --set 'randomize={friction_scale: [1.3, 1.3]}' \
     --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:2}"
@@ -129,21 +134,18 @@ case ${1:?the first argument must be one of $CASES} in
   Hopper-v5-finetuned-sticky) finetune td3-drhist-finetuned-sticky-s0 td3-friction1.3-s0/stopped-330244 600000 '[1.0, 1.5]' ;;
   Hopper-v5-finetuned-seeing) finetune td3-drhist-finetuned-seeing-s0 td3-friction1.3-s0/stopped-330244 300000 \
                '[1.0, 1.5]' --set observation_history=1 ;;
-  Hopper-v5-shipped-friction1.3) shipped_finetune td3-shipped-friction1.3-s0 --set critic_warmup=20000 ;;
-  Hopper-v5-shipped-friction1.3-gentle) shipped_finetune td3-shipped-friction1.3-gentle-s0 \
+  Hopper-v5-shipped-friction1.3) shipped_finetune td3-shipped-friction1.3-s0 300000 "${sticky_only[@]}" --set critic_warmup=20000 ;;
+  Hopper-v5-shipped-friction1.3-gentle) shipped_finetune td3-shipped-friction1.3-gentle-s0 300000 "${sticky_only[@]}" \
                --set critic_warmup=50000 --set actor_lr=0.0001 ;;
-  Hopper-v5-shipped-anchored) shipped_finetune td3-shipped-anchored-s0 --set critic_warmup=100000 \
+  Hopper-v5-shipped-anchored) shipped_finetune td3-shipped-anchored-s0 300000 "${sticky_only[@]}" --set critic_warmup=100000 \
                --set actor_anchor=0.4 ;;
-  Hopper-v5-shipped-anchored-loose) shipped_finetune td3-shipped-anchored-loose-s0 --set critic_warmup=100000 \
+  Hopper-v5-shipped-anchored-loose) shipped_finetune td3-shipped-anchored-loose-s0 300000 "${sticky_only[@]}" --set critic_warmup=100000 \
                --set actor_anchor=0.1 ;;
   Hopper-v5-shipped-anchored-falling) FROM=${FROM:-$ROOT/Hopper-v5/td3-shipped-anchored-s0/stopped-220255} \
-               shipped_finetune td3-shipped-anchored-falling-s0 --set actor_anchor=0.4 --set actor_anchor_updates=50000 ;;
-  Hopper-v5-shipped-nominal) RUN_NAME=td3-shipped-nominal-s0 exec results/train.sh td3 Hopper-v5 0 --config paper \
-               --set threads=1 --set total_steps=${STEPS:-100000} --set learning_starts=10000 \
-               --set critic_warmup=50000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
-  Hopper-v5-shipped-nominal-long) RUN_NAME=td3-shipped-nominal-long-s0 exec results/train.sh td3 Hopper-v5 0 \
-               --config paper --set threads=1 --set total_steps=${STEPS:-300000} --set learning_starts=10000 \
-               --set critic_warmup=200000 --set "init_from=${FROM:-results/actors/Hopper-v5}" ;;
+               shipped_finetune td3-shipped-anchored-falling-s0 300000 "${sticky_only[@]}" --set actor_anchor=0.4 \
+               --set actor_anchor_updates=50000 ;;
+  Hopper-v5-shipped-nominal) shipped_finetune td3-shipped-nominal-s0 100000 --set critic_warmup=50000 ;;
+  Hopper-v5-shipped-nominal-long) shipped_finetune td3-shipped-nominal-long-s0 300000 --set critic_warmup=200000 ;;
   Hopper-v5-shipped-finetuned-sticky) finetune td3-shipped-drhist-finetuned-sticky-s0 \
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.5]' ;;
   Hopper-v5-shipped-finetuned-stickier) finetune td3-shipped-drhist-finetuned-stickier-s0 \
