@@ -108,11 +108,6 @@ shipped_finetune() {  # run name, default STEPS, [--set ...]: TD3 from the shipp
     --set learning_starts=10000 --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:3}"
 }
 sticky_only=(--set 'randomize={friction_scale: [1.3, 1.3]}')   # the shipped-actor fine-tunes' stage-1 ground
-finetune() {  # run name, [--set ...]: TD3 from the shipped default actor on friction x 1.3, STEPS (300k)
-  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 \
-    --set total_steps=${STEPS:-300000} --set learning_starts=10000 --set 'randomize={friction_scale: [1.3, 1.3]}' \
-    --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:2}"
-}
 finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
   RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
