@@ -37,6 +37,8 @@
 #   Hopper-v5-shipped-finetuned-sticky: stage 2, Hopper-v5-finetuned-sticky's world and settings from
 #                   Hopper-v5-shipped-friction1.3's 570k checkpoint (friction x 1.3: 3792, nominal 3408), 300k steps
 #   Hopper-v5-shipped-finetuned-stickier: the same with friction x 1.2-1.5 (x 1.0-1.5 loses x 1.3 by 50k)
+#   Hopper-v5-shipped-finetuned-sticky-490k: the same as -sticky from the 490k checkpoint, the fastest stage-1
+#                   gait on nominal ground (3585; friction x 1.3: 2380)
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -73,7 +75,7 @@
 #                   the step from o(t-1) to o(t) against a(t-1) and a(t-2) tells which delay drives it, so one
 #                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
-#        (STEPS=N before it: a TD7 fine-tune's total env steps, 200k by default, Hopper-v5-shipped-friction1.3's 300k;
+#        (STEPS=N before it: a fine-tune's total env steps, its default named above or in its case line;
 #        rerun with more to extend)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -82,7 +84,7 @@ Hopper-v5-finetuned-sticky, Hopper-v5-finetuned-wide, Hopper-v5-finetuned-seeing
 Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-friction1.3,
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
 Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
-Hopper-v5-shipped-finetuned-sticky, Hopper-v5-shipped-finetuned-stickier,
+Hopper-v5-shipped-finetuned-sticky, Hopper-v5-shipped-finetuned-stickier, Hopper-v5-shipped-finetuned-sticky-490k,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -108,8 +110,8 @@ shipped_finetune() {  # run name, default STEPS, [--set ...]: TD3 from the shipp
     --set learning_starts=10000 --set "init_from=${FROM:-results/actors/Hopper-v5}" "${@:3}"
 }
 sticky_only=(--set 'randomize={friction_scale: [1.3, 1.3]}')   # the shipped-actor fine-tunes' stage-1 ground
-finetune() {  # run name, default start checkpoint (FROM= overrides), total steps, friction range, [--set ...]
-  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=$3 \
+finetune() {  # run name, default start checkpoint (FROM= overrides), default STEPS, friction range, [--set ...]
+  RUN_NAME=$1 exec results/train.sh td3 Hopper-v5 0 --config paper --set threads=1 --set total_steps=${STEPS:-$3} \
     --set "init_from=${FROM:-$ROOT/Hopper-v5/$2}" \
     --set "$(hopper_world "$4")" --set action_history=2 \
     "${@:5}"
@@ -145,6 +147,8 @@ case ${1:?the first argument must be one of $CASES} in
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.5]' ;;
   Hopper-v5-shipped-finetuned-stickier) finetune td3-shipped-drhist-finetuned-stickier-s0 \
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.2, 1.5]' ;;
+  Hopper-v5-shipped-finetuned-sticky-490k) finetune td3-shipped490k-drhist-finetuned-sticky-s0 \
+               td3-shipped-friction1.3-s0/stopped-490304 300000 '[1.0, 1.5]' ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \
