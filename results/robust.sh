@@ -39,6 +39,8 @@
 #   Hopper-v5-shipped-finetuned-stickier: the same with friction x 1.2-1.5 (x 1.0-1.5 loses x 1.3 by 50k)
 #   Hopper-v5-shipped-finetuned-sticky-490k: the same as -sticky from the 490k checkpoint, the fastest stage-1
 #                   gait on nominal ground (3585; friction x 1.3: 2380)
+#   Hopper-v5-shipped-finetuned-narrow: -sticky's start with only the perturbations the bar names: friction
+#                   x 1.0-1.35 and the nominal mass (the default actor keeps 88 % on mass x 0.8 untrained)
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -85,12 +87,14 @@ Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-fri
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
 Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
 Hopper-v5-shipped-finetuned-sticky, Hopper-v5-shipped-finetuned-stickier, Hopper-v5-shipped-finetuned-sticky-490k,
+Hopper-v5-shipped-finetuned-narrow,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
 ROOT=${RUNS_ROOT:-runs/results}
-hopper_world() {  # friction range: the Hopper fine-tunes' randomisation
-  echo "randomize={action_delay: [0, 2], friction_scale: $1, mass_scale: [0.75, 1.2]}"
+hopper_world() {  # friction range: the Hopper fine-tunes' randomisation; MASS= (empty) keeps the nominal mass
+  local mass=${MASS-[0.75, 1.2]}
+  echo "randomize={action_delay: [0, 2], friction_scale: $1${mass:+, mass_scale: $mass}}"
 }
 # TD7's policy checkpoints assessed on 10 episodes from the first update (not 1 until 750k updates)
 assessed=(--set checkpoint_switch_updates=0 --set checkpoint_episodes=10)
@@ -149,6 +153,8 @@ case ${1:?the first argument must be one of $CASES} in
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.2, 1.5]' ;;
   Hopper-v5-shipped-finetuned-sticky-490k) finetune td3-shipped490k-drhist-finetuned-sticky-s0 \
                td3-shipped-friction1.3-s0/stopped-490304 300000 '[1.0, 1.5]' ;;
+  Hopper-v5-shipped-finetuned-narrow) MASS='' finetune td3-shipped-drhist-finetuned-narrow-s0 \
+               td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.35]' ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \
