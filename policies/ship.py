@@ -1,35 +1,92 @@
 """Actor-only copies of checkpoints for shipping (results/actors/<env>/): fp32 actor weights + manifest,
-no critics, optimiser state or replay, so they stay small enough to commit."""
+no critics, optimiser state or replay, so they stay small enough to commit.
+
+Given several checkpoints of one run, the copy holds their served networks' weight average (a "soup" of
+policy checkpoints, as stochastic weight averaging takes it): fine-tunes near one start share a basin, so
+the mean of a few consecutive checkpoints is an actor of its own, often steadier than each one."""
 import os
+
+import torch
 
 from policies import checkpoint as ckpt
 
+# what the averaged checkpoints must share: their actor is only defined for one env, spec and input layout
+SAME = ('algo', 'env_id', 'env_kwargs', 'observation_spec', 'action_spec', 'action_history', 'observation_history')
 
-def ship_actor(src, out, extra_manifest=None):
+
+def _served(src):
     tensors, manifest = ckpt.load_checkpoint(src)
     serve = (manifest.get('serve') or {}).get('network', 'actor')
-    keep = {k: v.float() for k, v in tensors.items() if k.startswith(serve + '.')}
+    keep = {k: v for k, v in tensors.items() if k.startswith(serve + '.')}
     if not keep:
         raise ckpt.CheckpointError('%s has no %r tensors to ship' % (src, serve))
+    return serve, keep, manifest
+
+
+def _average(srcs, served):
+    """The served networks' element-wise mean (in float64, so n copies of one network average to itself)."""
+    (serve, first, manifest), rest = served[0], served[1:]
+    for src, (other_serve, tensors, other) in zip(srcs[1:], rest):
+        for key in SAME:
+            if other.get(key) != manifest.get(key):
+                raise ckpt.CheckpointError('cannot average %s with %s: their %s differ (%r, %r)'
+                                           % (srcs[0], src, key, manifest.get(key), other.get(key)))
+        if other_serve != serve or other['networks'][serve] != manifest['networks'][serve]:
+            raise ckpt.CheckpointError('cannot average %s with %s: their served networks differ' % (srcs[0], src))
+        if {k: tuple(v.shape) for k, v in tensors.items()} != {k: tuple(v.shape) for k, v in first.items()}:
+            raise ckpt.CheckpointError('cannot average %s with %s: their tensors differ in name or shape'
+                                       % (srcs[0], src))
+    out = {}
+    for k, v in first.items():
+        stack = [v] + [tensors[k] for _, tensors, _ in rest]
+        if v.is_floating_point():
+            out[k] = (sum(t.double() for t in stack) / len(stack)).to(v.dtype)
+        elif all(torch.equal(t, v) for t in stack):
+            out[k] = v
+        else:
+            raise ckpt.CheckpointError('cannot average %s: its non-float tensor %s differs between checkpoints'
+                                       % (', '.join(srcs), k))
+    return out
+
+
+def _source(src, manifest):
+    return {'checkpoint': os.path.relpath(os.path.abspath(src)), 'weights_sha256': manifest['weights_sha256'],
+            'git_commit': manifest.get('git_commit'), 'command': manifest.get('command')}
+
+
+def ship_actor(src, out, extra_manifest=None):
+    """Write the served network of checkpoint `src` (or the weight average of a list of checkpoints, the
+    last one's manifest kept) as an actor-only checkpoint at `out`; returns `out`."""
+    srcs = [src] if isinstance(src, (str, os.PathLike)) else list(src)
+    if not srcs:
+        raise ckpt.CheckpointError('no checkpoint to ship')
+    served = [_served(s) for s in srcs]
+    serve, _, manifest = served[-1]
+    keep = {k: v.float() for k, v in (_average(srcs, served) if len(srcs) > 1 else served[0][1]).items()}
     m = {k: v for k, v in manifest.items() if k not in ('tensors', 'weights_sha256', 'files', 'format', 'version')}
     m['networks'] = {serve: manifest['networks'][serve]}
     m['resumable'] = False
-    m['shipped_from'] = {'checkpoint': os.path.relpath(os.path.abspath(src)),
-                         'weights_sha256': manifest['weights_sha256'],
-                         'git_commit': manifest.get('git_commit'), 'command': manifest.get('command')}
+    m['shipped_from'] = _source(srcs[-1], manifest)
+    if len(srcs) > 1:
+        m['averaged_from'] = [dict(_source(s, mf), env_steps=mf.get('env_steps'))
+                              for s, (_, _, mf) in zip(srcs, served)]
+        m['eval'] = None   # the sources' evaluations are not the average's
     m.update(extra_manifest or {})
     return ckpt.save_checkpoint(out, keep, m)
 
 
 def add_parser(sub):
-    p = sub.add_parser('ship', help='write an actor-only copy of a checkpoint (small, for committing)')
-    p.add_argument('checkpoint', help="a checkpoint (a run's best / final / stopped-*): its served network is copied")
+    p = sub.add_parser('ship', help='write an actor-only copy of a checkpoint, or the average of several '
+                                    '(small, for committing)')
+    p.add_argument('checkpoint', nargs='+',
+                   help="a checkpoint (a run's best / final / stopped-*): its served network is copied; several "
+                        "of one run: their weights are averaged")
     p.add_argument('out', help='the actor folder to write, e.g. results/actors/Hopper-v5 (replaced if present)')
     return p
 
 
 def run(args):
-    print(ship_actor(args.checkpoint, args.out))
+    print(ship_actor(args.checkpoint if len(args.checkpoint) > 1 else args.checkpoint[0], args.out))
     return 0
 
 

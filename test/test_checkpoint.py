@@ -13,12 +13,13 @@ from policies.checkpoint import CheckpointError, load_checkpoint, save_checkpoin
 from policies.networks import Actor, actor_spec
 
 
-def _make(tmp_path, name='ck'):
-    torch.manual_seed(0)
-    actor = Actor(5, 2, (8, 8), [-2.0, -1.0], [2.0, 1.0])
+def _make(tmp_path, name='ck', seed=0, hidden=(8, 8), env_id='X'):
+    torch.manual_seed(seed)
+    actor = Actor(5, 2, hidden, [-2.0, -1.0], [2.0, 1.0])
     tensors = {'actor.' + k: v for k, v in actor.state_dict().items()}
-    manifest = {'algo': 'td3', 'networks': {'actor': actor_spec(5, 2, (8, 8), [-2.0, -1.0], [2.0, 1.0])},
-                'action_spec': {'low': [-2.0, -1.0], 'high': [2.0, 1.0], 'gear': None}, 'env_id': 'X'}
+    manifest = {'algo': 'td3', 'networks': {'actor': actor_spec(5, 2, hidden, [-2.0, -1.0], [2.0, 1.0])},
+                'action_spec': {'low': [-2.0, -1.0], 'high': [2.0, 1.0], 'gear': None}, 'env_id': env_id,
+                'env_steps': 1000 * (seed + 1)}
     path = str(tmp_path / name)
     save_checkpoint(path, tensors, manifest, extra={'train_state.json': b'{}'})
     return path, actor
@@ -136,6 +137,37 @@ def test_shipped_actor_is_actor_only_and_acts_identically(tmp_path):
     obs = np.linspace(-1, 1, 5)
     assert load_actor(out).act(obs).tobytes() == load_actor(path).act(obs).tobytes()
     assert oct(os.stat(os.path.join(out, 'weights.safetensors')).st_mode & 0o777) == '0o644'
+
+
+def test_shipping_several_checkpoints_averages_their_actors_weights(tmp_path):
+    from policies.ship import ship_actor
+    (a, actor_a), (b, actor_b) = _make(tmp_path, 'a', seed=0), _make(tmp_path, 'b', seed=1)
+    out = ship_actor([a, b], str(tmp_path / 'soup'))
+    tensors, manifest = load_checkpoint(out)
+    want = {'actor.' + k: ((va.double() + actor_b.state_dict()[k].double()) / 2).float()
+            for k, va in actor_a.state_dict().items()}
+    assert set(tensors) == set(want) and all(torch.equal(tensors[k], want[k]) for k in want)
+    assert not torch.equal(tensors['actor.net.0.weight'], actor_a.state_dict()['net.0.weight'])
+    assert [s['weights_sha256'] for s in manifest['averaged_from']] == [
+        load_checkpoint(p)[1]['weights_sha256'] for p in (a, b)]
+    assert [s['env_steps'] for s in manifest['averaged_from']] == [1000, 2000]
+    assert manifest['env_steps'] == 2000 and manifest['eval'] is None and not manifest['resumable']
+    # it serves like any shipped actor, and one checkpoint averaged with itself is that checkpoint
+    obs = np.linspace(-1, 1, 5)
+    assert load_actor(out).act(obs).shape == (2,)
+    same = ship_actor([a, a, a], str(tmp_path / 'same'))
+    assert load_actor(same).act(obs).tobytes() == load_actor(a).act(obs).tobytes()
+
+
+@pytest.mark.parametrize('other, why', [({'hidden': (8, 4)}, 'served networks differ'),
+                                        ({'env_id': 'Y'}, 'env_id differ')])
+def test_averaging_refuses_checkpoints_of_different_actors(tmp_path, other, why):
+    from policies.ship import ship_actor
+    a, _ = _make(tmp_path, 'a')
+    b, _ = _make(tmp_path, 'b', seed=1, **other)
+    with pytest.raises(CheckpointError, match=why):
+        ship_actor([a, b], str(tmp_path / 'soup'))
+    assert not os.path.exists(tmp_path / 'soup')
 
 
 def test_progress_lines_report_the_rate_over_the_whole_interval(tmp_path, monkeypatch, capsys):
