@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Weight averages ("soups": `detctl ship` of several checkpoints) of a run's neighbouring periodic checkpoints
+# (<run>/stopped-*, kept by results/robust_snapshots.sh): for each LEN, every window of LEN consecutive ones
+# from FROM env steps on is shipped as $ROOT/soups/<run>-avg<LEN>-<first>-<last> and gets its robustness
+# matrix at seeds 1000..1004 in $ROOT/matrices/, beside the single checkpoints' (results/robust_pick.py ranks
+# both). Windows already measured are skipped, so a rerun after more checkpoints adds the new ones.
+# Usage: RUNS_ROOT=$HOME/detctl-runs results/robust_soups.sh Hopper-v5/td3-shipped-drhist-finetuned-sticky-s0 130000 3 5 8
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=${RUNS_ROOT:-runs/results}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+run=${1:?a run under \$RUNS_ROOT, e.g. Hopper-v5/td3-drhist-s0}
+from=${2:?the first env steps to average from}
+shift 2
+mapfile -t steps < <(for d in "$ROOT/$run"/stopped-*/; do d=${d%/}; s=${d##*stopped-}
+                     [[ $s =~ ^[0-9]+$ ]] && [ "$s" -ge "$from" ] && echo "$s"; done | sort -n)
+mkdir -p "$ROOT/soups" "$ROOT/matrices"
+for len in "$@"; do
+  for ((i = 0; i + len <= ${#steps[@]}; i++)); do
+    window=("${steps[@]:i:len}")
+    name=${run//\//-}-avg$len-${window[0]}-${window[-1]}
+    [ ! -f "$ROOT/matrices/$name.csv" ] || continue
+    .venv/bin/detctl ship "${window[@]/#/$ROOT/$run/stopped-}" "$ROOT/soups/$name" > /dev/null
+    nice -n 10 .venv/bin/detctl robustness "$ROOT/soups/$name" --episodes 5 --seed 1000 --out "$ROOT/matrices" \
+      --name "$name" > /dev/null 2>&1 && echo "$(date -u +%H:%M) matrix $name"
+  done
+done
