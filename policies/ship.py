@@ -11,7 +11,10 @@ import torch
 from policies import checkpoint as ckpt
 
 # what the averaged checkpoints must share: their actor is only defined for one env, spec and input layout
-SAME = ('algo', 'env_id', 'env_kwargs', 'observation_spec', 'action_spec', 'action_history', 'observation_history')
+SAME = ('algo', 'env_id', 'env_kwargs', 'observation_spec', 'action_spec', 'action_history', 'observation_history',
+        'preprocessing', 'serve')
+# fields of the last source's manifest that describe that checkpoint alone, not an average
+ONE_SOURCE = ('eval', 'live_policy_of', 'shipped_from')
 
 
 def _served(src):
@@ -31,7 +34,7 @@ def _average(srcs, served):
             if other.get(key) != manifest.get(key):
                 raise ckpt.CheckpointError('cannot average %s with %s: their %s differ (%r, %r)'
                                            % (srcs[0], src, key, manifest.get(key), other.get(key)))
-        if other_serve != serve or other['networks'][serve] != manifest['networks'][serve]:
+        if other_serve != serve or other['networks'].get(serve) != manifest['networks'].get(serve):
             raise ckpt.CheckpointError('cannot average %s with %s: their served networks differ' % (srcs[0], src))
         if {k: tuple(v.shape) for k, v in tensors.items()} != {k: tuple(v.shape) for k, v in first.items()}:
             raise ckpt.CheckpointError('cannot average %s with %s: their tensors differ in name or shape'
@@ -54,23 +57,43 @@ def _source(src, manifest):
             'git_commit': manifest.get('git_commit'), 'command': manifest.get('command')}
 
 
+def _refuse_overwriting(srcs, out):
+    """`detctl ship a b c` (OUT forgotten) must not replace checkpoint c with the average of a and b."""
+    if os.path.realpath(out) in {os.path.realpath(s) for s in srcs}:
+        raise ckpt.CheckpointError('%s is one of the checkpoints to ship; name another folder to write' % out)
+    if os.path.isfile(os.path.join(out, 'manifest.json')):
+        try:
+            resumable = ckpt.load_manifest(out).get('resumable')
+        except ckpt.CheckpointError:
+            resumable = False
+        if resumable:
+            raise ckpt.CheckpointError('%s holds a resumable checkpoint; ship to another folder (or remove it first)'
+                                       % out)
+
+
 def ship_actor(src, out, extra_manifest=None):
-    """Write the served network of checkpoint `src` (or the weight average of a list of checkpoints, the
-    last one's manifest kept) as an actor-only checkpoint at `out`; returns `out`."""
+    """Write the served network of checkpoint `src` (or the weight average of a list of checkpoints) as an
+    actor-only checkpoint at `out`; returns `out`. An average keeps the last source's manifest (its config,
+    env_steps, episodes) less what describes that checkpoint alone (ONE_SOURCE), and lists every source
+    in `averaged_from`."""
     srcs = [src] if isinstance(src, (str, os.PathLike)) else list(src)
     if not srcs:
         raise ckpt.CheckpointError('no checkpoint to ship')
+    _refuse_overwriting(srcs, out)
     served = [_served(s) for s in srcs]
     serve, _, manifest = served[-1]
     keep = {k: v.float() for k, v in (_average(srcs, served) if len(srcs) > 1 else served[0][1]).items()}
     m = {k: v for k, v in manifest.items() if k not in ('tensors', 'weights_sha256', 'files', 'format', 'version')}
     m['networks'] = {serve: manifest['networks'][serve]}
     m['resumable'] = False
-    m['shipped_from'] = _source(srcs[-1], manifest)
-    if len(srcs) > 1:
+    if len(srcs) == 1:
+        m['shipped_from'] = _source(srcs[0], manifest)
+    else:
+        for key in ONE_SOURCE:
+            m.pop(key, None)
+        m['eval'] = None
         m['averaged_from'] = [dict(_source(s, mf), env_steps=mf.get('env_steps'))
                               for s, (_, _, mf) in zip(srcs, served)]
-        m['eval'] = None   # the sources' evaluations are not the average's
     m.update(extra_manifest or {})
     return ckpt.save_checkpoint(out, keep, m)
 

@@ -152,6 +152,7 @@ def test_shipping_several_checkpoints_averages_their_actors_weights(tmp_path):
         load_checkpoint(p)[1]['weights_sha256'] for p in (a, b)]
     assert [s['env_steps'] for s in manifest['averaged_from']] == [1000, 2000]
     assert manifest['env_steps'] == 2000 and manifest['eval'] is None and not manifest['resumable']
+    assert 'shipped_from' not in manifest   # it names one source; averaged_from names them all
     # it serves like any shipped actor, and one checkpoint averaged with itself is that checkpoint
     obs = np.linspace(-1, 1, 5)
     assert load_actor(out).act(obs).shape == (2,)
@@ -168,6 +169,19 @@ def test_averaging_refuses_checkpoints_of_different_actors(tmp_path, other, why)
     with pytest.raises(CheckpointError, match=why):
         ship_actor([a, b], str(tmp_path / 'soup'))
     assert not os.path.exists(tmp_path / 'soup')
+
+
+def test_shipping_never_writes_over_a_source_or_a_resumable_checkpoint(tmp_path):
+    from policies.ship import ship_actor
+    (a, _), (b, _), (c, _) = (_make(tmp_path, n, seed=i) for i, n in enumerate('abc'))
+    before = load_checkpoint(c)[1]['weights_sha256']
+    with pytest.raises(CheckpointError, match='one of the checkpoints'):
+        ship_actor([a, b, c], c)            # `detctl ship a b c`: OUT forgotten
+    full = str(tmp_path / 'full')
+    save_checkpoint(full, load_checkpoint(a)[0], dict(load_checkpoint(a)[1], resumable=True))
+    with pytest.raises(CheckpointError, match='resumable'):
+        ship_actor([a, b], full)
+    assert load_checkpoint(c)[1]['weights_sha256'] == before and load_checkpoint(full)[1]['resumable']
 
 
 def test_progress_lines_report_the_rate_over_the_whole_interval(tmp_path, monkeypatch, capsys):
