@@ -41,6 +41,8 @@
 #                   gait on nominal ground (3585; friction x 1.3: 2380)
 #   Hopper-v5-shipped-finetuned-narrow: -sticky's start with only the perturbations the bar names: friction
 #                   x 1.0-1.35 and the nominal mass (the default actor keeps 88 % on mass x 0.8 untrained)
+#   Hopper-v5-shipped-finetuned-delayed: -sticky's start on its stage-1 ground alone (friction x 1.3, nominal
+#                   mass) with the random action delay: stage 1's gaits hop 3400-3585 on nominal ground unseen
 #   Hopper-v5-td7-finetuned: TD7, started (init_from) from the nominal TD7 run of seed 1 (results/td7.sh 1,
 #                   td7-s1; FROM= names another) with Hopper-v5-finetuned-sticky's randomisation and action
 #                   history, its policy checkpoints assessed on 10 episodes from the first update; STEPS (200k)
@@ -87,7 +89,7 @@ Hopper-v5-td7-friction1.3, Hopper-v5-td7-finetuned-sticky, Hopper-v5-shipped-fri
 Hopper-v5-shipped-friction1.3-gentle, Hopper-v5-shipped-nominal,
 Hopper-v5-shipped-nominal-long, Hopper-v5-shipped-anchored, Hopper-v5-shipped-anchored-loose, Hopper-v5-shipped-anchored-falling,
 Hopper-v5-shipped-finetuned-sticky, Hopper-v5-shipped-finetuned-stickier, Hopper-v5-shipped-finetuned-sticky-490k,
-Hopper-v5-shipped-finetuned-narrow,
+Hopper-v5-shipped-finetuned-narrow, Hopper-v5-shipped-finetuned-delayed,
 HalfCheetah-v5, HalfCheetah-v5-seeing, HalfCheetah-v5-seeing-finetuned, HalfCheetah-v5-finetuned,
 HalfCheetah-v5-finetuned-seeing, HalfCheetah-v5-finetuned-assessed, HalfCheetah-v5-finetuned-delayed,
 HalfCheetah-v5-finetuned-telling"
@@ -155,6 +157,8 @@ case ${1:?the first argument must be one of $CASES} in
                td3-shipped-friction1.3-s0/stopped-490304 300000 '[1.0, 1.5]' ;;
   Hopper-v5-shipped-finetuned-narrow) MASS='' finetune td3-shipped-drhist-finetuned-narrow-s0 \
                td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.0, 1.35]' ;;
+  Hopper-v5-shipped-finetuned-delayed) MASS='' finetune td3-shipped-drhist-finetuned-delayed-s0 \
+               td3-shipped-friction1.3-s0/stopped-570100 300000 '[1.3, 1.3]' ;;
   Hopper-v5-finetuned-wide) finetune td3-drhist-finetuned-wide-s0 td3-drhist-finetuned-sticky-s0/stopped-160415 300000 '[0.7, 1.5]' ;;
   Hopper-v5-td7-finetuned) hopper_td7_finetune td7-dr-finetuned-s0 td7-s1/final "${hopper_td7_world[@]}" ;;
   Hopper-v5-td7-friction1.3) hopper_td7_finetune td7-friction1.3-finetuned-s0 td7-s1/final \
