@@ -1,0 +1,54 @@
+action_history: 0
+actor_hidden: 256
+actor_lr: 0.0003
+algo: td7
+batch_size: 256
+buffer_size: 1000000
+checkpoint_episodes: 20
+checkpoint_every: 10000
+checkpoint_reset_weight: 0.9
+checkpoint_switch_updates: 750000
+command: /work/main/.venv/bin/detctl train --algo td7 --seed 2 --run-dir /root/detctl-runs/Hopper-v5/td7-s2
+  --no-progress --set checkpoint_every=10000 --set total_steps=300000 --set threads=1
+  --resume /root/detctl-runs/Hopper-v5/td7-s2/checkpoints/latest
+critic_hidden: 256
+critic_lr: 0.0003
+enc_hidden: 256
+encoder_lr: 0.0003
+env_id: Hopper-v5
+env_kwargs: {}
+eval_episodes: 10
+eval_every: 5000
+exploration_noise: 0.1
+fast_path: auto
+gamma: 0.99
+init_from: null
+keep_best: true
+lap: true
+lap_alpha: 0.4
+lap_min_priority: 1.0
+learning_starts: 25000
+log_every: 1000
+observation_history: 0
+pause_at: 0
+policy_checkpoints: true
+policy_delay: 2
+progress: false
+randomize:
+  action_delay: null
+  friction_scale: null
+  mass_scale: null
+  obs_noise: null
+resume: /root/detctl-runs/Hopper-v5/td7-s2/checkpoints/latest
+run_dir: /root/detctl-runs/Hopper-v5/td7-s2
+sale: true
+save_replay: true
+seed: 2
+target_noise: 0.2
+target_noise_clip: 0.5
+target_update_every: 250
+tensorboard: true
+threads: 1
+total_steps: 300000
+value_clipping: true
+zs_dim: 256
