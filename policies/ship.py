@@ -2,8 +2,8 @@
 no critics, optimiser state or replay, so they stay small enough to commit.
 
 Given several checkpoints of one run, the copy holds their served networks' weight average (a "soup" of
-policy checkpoints, as stochastic weight averaging takes it): fine-tunes near one start share a basin, so
-the mean of a few consecutive checkpoints is an actor of its own, often steadier than each one."""
+policy checkpoints, as stochastic weight averaging takes it): an actor of its own, to be measured like any
+other candidate (docs/robustness.md has what it did on the randomised Hopper)."""
 import os
 
 import torch
@@ -48,7 +48,7 @@ def _average(srcs, served):
             out[k] = v
         else:
             raise ckpt.CheckpointError('cannot average %s: its non-float tensor %s differs between checkpoints'
-                                       % (', '.join(srcs), k))
+                                       % (', '.join(map(str, srcs)), k))
     return out
 
 
