@@ -80,7 +80,8 @@
 #                   actor can act on time under either (the 1-step-late run loses the nominal gait)
 # Usage: RUNS_ROOT=$HOME/detctl-runs nohup results/robust.sh Hopper-v5 >> ~/detctl-runs/logs/robust_hopper.log 2>&1 &
 #        (STEPS=N before it: a fine-tune's total env steps, its default named above or in its case line;
-#        rerun with more to extend)
+#        rerun with more to extend. MASS='[lo, hi]' before it: the TD3 Hopper fine-tunes' mass range, [0.75, 1.2]
+#        unless the case sets it; empty: the nominal mass)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 CASES="Hopper-v5, Hopper-v5-memoryless, Hopper-v5-sticky, Hopper-v5-friction1.3, Hopper-v5-finetuned,
