@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Candidate robust actors from running domain-randomised runs: each new periodic checkpoint (checkpoints/latest,
 # every 10k steps in results/train.sh) is kept as <run>/stopped-<env steps> (results/snapshot.sh), and every
-# EVERY-th 10k-step bucket's (default 3; EVERY=1: all) gets its robustness matrix at seeds 1000..1004 in
-# $ROOT/matrices/ -- seeds apart from the 0..4 the shipped matrix reports, so that choosing among the
+# EVERY-th 10k-step bucket's (default 3; EVERY=1: all) gets its robustness matrix at seeds 1000..1004
+# (results/candidate_matrix.sh) in $ROOT/matrices/ -- seeds apart from the 0..4 the shipped matrix reports, so that choosing among the
 # candidates (results/robust_pick.py) does not fit the reported episodes. LIVE=1 (TD7 runs): also the policy the
 # run acts with, <run>/live-<env steps> (results/live_policy.py), where it serves its checkpoint policy.
 # Runs until killed.
@@ -14,8 +14,7 @@ EVERY=${EVERY:-3}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 matrix() {  # checkpoint, name: its matrix unless there is one
   [ ! -f "$ROOT/matrices/$2.csv" ] || return 0
-  nice -n 10 .venv/bin/detctl robustness "$1" --episodes 5 --seed 1000 --out "$ROOT/matrices" --name "$2" \
-    > /dev/null 2>&1 && echo "$(date -u +%H:%M) matrix $2"
+  results/candidate_matrix.sh "$1" "$2" > /dev/null 2>&1 && echo "$(date -u +%H:%M) matrix $2"
 }
 while true; do
   for run in "$@"; do

@@ -2,8 +2,8 @@
 # Weight averages ("soups": `detctl ship` of several checkpoints) of a run's neighbouring periodic checkpoints
 # (<run>/stopped-*, kept by results/robust_snapshots.sh): for each LEN, every window of LEN consecutive ones
 # from FROM env steps on is shipped as $ROOT/soups/<run>-avg<LEN>-<first>-<last> and gets its robustness
-# matrix at seeds 1000..1004 in $ROOT/matrices/, beside the single checkpoints' (results/robust_pick.py ranks
-# both). Windows already measured are skipped, so a rerun after more checkpoints adds the new ones.
+# matrix (results/candidate_matrix.sh) in $ROOT/matrices/, beside the single checkpoints' (results/robust_pick.py
+# ranks both). Windows already measured are skipped, so a rerun after more checkpoints adds the new ones.
 # Usage: RUNS_ROOT=$HOME/detctl-runs results/robust_soups.sh Hopper-v5/td3-shipped-drhist-finetuned-sticky-s0 130000 3 5 8
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -29,8 +29,7 @@ for len in "$@"; do
     sources=()
     for s in "${window[@]}"; do sources+=("$ROOT/$run/stopped-$s"); done
     .venv/bin/detctl ship "${sources[@]}" "$ROOT/soups/$name" > /dev/null
-    if nice -n 10 .venv/bin/detctl robustness "$ROOT/soups/$name" --episodes 5 --seed 1000 --out "$ROOT/matrices" \
-         --name "$name" > "$ROOT/soups/$name.log" 2>&1; then
+    if results/candidate_matrix.sh "$ROOT/soups/$name" "$name" > "$ROOT/soups/$name.log" 2>&1; then
       echo "$(date -u +%H:%M) matrix $name"
     else
       echo "$(date -u +%H:%M) matrix $name FAILED, see $ROOT/soups/$name.log" >&2
