@@ -398,8 +398,11 @@ def init_networks(path, agent, cfg):
     # the source's networks over the agent's own (an actor-only source leaves the fresh critics); its actor is
     # the actor target of an actor-only start and the anchor of an anchored one
     loaded = dict(tensors) if has_critics else dict(agent.tensors(), **tensors)
+    copies_of_actor = [] if has_critics else ['actor_target']
+    if agent.anchor is not None:
+        copies_of_actor.append('actor_anchor')
     actor = {k[len('actor.'):]: v for k, v in tensors.items() if k.startswith('actor.')}
-    for name in ([] if has_critics else ['actor_target']) + (['actor_anchor'] if agent.anchor is not None else []):
+    for name in copies_of_actor:
         loaded.update({'%s.%s' % (name, k): v for k, v in actor.items()})
     agent.load_tensors(loaded, 'init_from %s' % path)
     return manifest
