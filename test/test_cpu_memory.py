@@ -36,9 +36,12 @@ def test_freed_update_buffers_are_reused_without_page_faults():
     (the kernel, a busy machine) only add, so the fewest of three rounds is compared, by a wide factor. The
     figure for a real update is benchmarks/bench_malloc_reuse.py's."""
     import json
-    out = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    rounds = json.loads(out.stdout)
+    for _ in range(3):   # a child whose hand-back rounds fault nothing measured no control (seen once in CI): again
+        out = subprocess.run([sys.executable, '-c', CHILD], capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        rounds = json.loads(out.stdout)
+        if min(rounds['hand_back']) >= 40:
+            break
     # The pattern does fault when memory goes back: at least once per cycle. How many pages one fault maps
     # is the kernel's (4 KiB, or 2 MiB where transparent huge pages are on), so no page count is asserted.
     assert min(rounds['hand_back']) >= 40, rounds
